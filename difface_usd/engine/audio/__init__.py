@@ -102,11 +102,12 @@ def _read_disk(path: Path) -> torch.Tensor | None:
 def _write_disk(path: Path, features: torch.Tensor, encoder: AudioEncoder) -> None:
     from safetensors.torch import save_file
 
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
         save_file({"features": features}, str(tmp),
                   metadata={"encoder": encoder.name, "config": json.dumps(encoder.config(), sort_keys=True)})
         os.replace(tmp, path)
     except OSError:
-        pass            # the cache is an optimisation: an unwritable cache folder must not fail synthesis
+        tmp.unlink(missing_ok=True) if tmp.parent.is_dir() else None
+        # the cache is an optimisation: an unwritable cache folder must not fail synthesis

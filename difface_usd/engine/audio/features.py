@@ -72,13 +72,13 @@ def whisper_log_mel(samples_16k: np.ndarray, pad_to: int | None = None) -> np.nd
     return ((log_spec + 4.0) / 4.0).astype(np.float32)
 
 
-def resample_to_frames(features: torch.Tensor, rate: float, duration: float, n_frames: int) -> torch.Tensor:
-    """Linearly interpolate ``[T, C]`` features at ``rate`` Hz onto ``n_frames`` model frames.
-
-    Times past the last feature hold its value (no extrapolation)."""
+def resample_to_frames(features: torch.Tensor, rate: float, duration: float, n_frames: int,
+                       offset: float = 0.0) -> torch.Tensor:
+    """Linearly interpolate ``[T, C]`` features at ``rate`` Hz (feature ``j`` at ``offset + j / rate``
+    seconds) onto ``n_frames`` model frames. Times outside the features hold the end values."""
     if n_frames <= 0:
         return features.new_zeros((0, features.shape[1]))
-    pos = torch.arange(n_frames, dtype=torch.float64) * (duration / n_frames * rate)
+    pos = (torch.arange(n_frames, dtype=torch.float64) * (duration / n_frames) - offset) * rate
     pos = pos.clamp(0.0, features.shape[0] - 1)
     i0 = pos.floor().long()
     i1 = (i0 + 1).clamp(max=features.shape[0] - 1)
