@@ -6,6 +6,7 @@ set, an on-disk safetensors cache keyed by encoder config, audio hash and frame 
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import json
@@ -109,5 +110,6 @@ def _write_disk(path: Path, features: torch.Tensor, encoder: AudioEncoder) -> No
                   metadata={"encoder": encoder.name, "config": json.dumps(encoder.config(), sort_keys=True)})
         os.replace(tmp, path)
     except OSError:
-        tmp.unlink(missing_ok=True) if tmp.parent.is_dir() else None
         # the cache is an optimisation: an unwritable cache folder must not fail synthesis
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
