@@ -30,3 +30,7 @@ class ModelError(DifaceError):
 
 class OutputError(DifaceError):
     """Output path unwritable or would overwrite a published layer."""
+
+
+class DatasetError(DifaceError):
+    """Dataset folder, clip or pickle missing, malformed or unsafe."""
