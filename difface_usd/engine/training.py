@@ -1,0 +1,411 @@
+"""Training and fine-tuning of the face and head denoisers on any ``MotionDataset``.
+
+Loss: x0 MSE (face: bilabial-closure frames weighted up when the clip carries phoneme timings)
++ ``velocity_weight`` x velocity MSE (+ a known-frame loss for the head). Audio features are
+computed once per clip and cached; the projected condition is zeroed for ``audio_dropout`` of the
+samples, which is what classifier-free guidance needs. Every step draws from a generator seeded
+by ``(seed, step)``, so a resumed run continues exactly where an uninterrupted one would.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+import torch
+
+from difface_usd import __version__
+from difface_usd.datasets.base import Clip
+from difface_usd.errors import DifaceError, ModelError, TopologyError
+
+from .checkpoints import load_model, load_tensors, paths_for, save_model, save_tensors, sha256_array
+from .diffusion import NoiseSchedule
+from .models import Denoiser, FaceDenoiser, HeadDenoiser
+
+CLOSURE_PHONEMES = {"p", "b", "m"}   # bilabials: the short closures plain MSE smooths away
+HEAD_STD_FLOOR = 1e-3
+
+
+@dataclass
+class TrainConfig:
+    part: str                              # "face" or "head"
+    steps: int = 2000                      # total optimiser steps (a resumed run continues to this)
+    batch_size: int = 16
+    window: int | None = None              # frames per training window: 30 face, 288 head
+    lr: float = 1e-4
+    velocity_weight: float = 10.0
+    known_weight: float = 1.0              # head: extra loss on the known (pasted) frames
+    closure_weight: float = 5.0            # face: weight of bilabial-closure frames
+    audio_dropout: float = 0.1
+    channels: list[int] | None = None      # None = the part's default
+    styles: bool = False                   # one style vector per training subject
+    diffusion_steps: int = 500
+    sampler: str = "ddpm"                  # defaults written into the checkpoint
+    sample_steps: int = 500
+    guidance: float | None = None          # None = 0.5 face (paper), 1.0 head
+    encoder: str = "whisper-tiny.en"
+    encoder_config: dict = field(default_factory=dict)
+    val_every: int = 100
+    save_every: int = 500
+    seed: int = 0
+    init: str | None = None                # fine-tune from this checkpoint
+    new_style: str | None = None           # with init: add this style, train only style + decoder
+
+    def __post_init__(self):
+        if self.part not in ("face", "head"):
+            raise ValueError(f"part must be 'face' or 'head', got {self.part!r}")
+        if self.window is None:
+            self.window = 30 if self.part == "face" else 288
+        if self.guidance is None:
+            self.guidance = 0.5 if self.part == "face" else 1.0
+
+
+@dataclass
+class PreparedClip:
+    id: str
+    features: torch.Tensor        # [T, A] frozen encoder features
+    target: torch.Tensor          # [T, D] normalised motion (face: displacement / scale)
+    weights: torch.Tensor         # [T] per-frame loss weight
+    style: int                    # index into the model's styles, -1 = none
+
+
+# ---------------------------------------------------------------------------------------------
+# data preparation
+
+def _clip_track(clip: Clip, part: str) -> np.ndarray:
+    track = clip.vertices if part == "face" else clip.head
+    if track is None or clip.audio is None or clip.sample_rate is None:
+        raise DifaceError(f"clip {clip.id!r} has no audio or no {part} track")
+    return np.asarray(track, dtype=np.float32)
+
+
+def closure_weights(clip: Clip, n_frames: int, weight: float) -> np.ndarray:
+    """Per-frame weights: ``weight`` on frames inside a p/b/m phoneme of ``clip.meta['phonemes']``."""
+    w = np.ones(n_frames, dtype=np.float32)
+    times = np.arange(n_frames) / clip.fps
+    for label, start, end in clip.meta.get("phonemes", ()):
+        if str(label).strip().lower().rstrip("012") in CLOSURE_PHONEMES:
+            w[(times >= start) & (times < end)] = weight
+    return w
+
+
+def face_normalisation(clips: Sequence[Clip]) -> tuple[np.ndarray, float]:
+    """Template (first clip's) and the global RMS of displacements from each clip's own template."""
+    template = _template(clips[0])
+    total, count = 0.0, 0
+    for clip in clips:
+        disp = _clip_track(clip, "face") - _template(clip)
+        total += float(np.square(disp, dtype=np.float64).sum())
+        count += disp.size
+    return template, max(math.sqrt(total / max(count, 1)), 1e-6)
+
+
+def head_normalisation(clips: Sequence[Clip]) -> tuple[np.ndarray, np.ndarray]:
+    poses = np.concatenate([_clip_track(c, "head") for c in clips]).astype(np.float64)
+    return poses.mean(0).astype(np.float32), np.maximum(poses.std(0), HEAD_STD_FLOOR).astype(np.float32)
+
+
+def _template(clip: Clip) -> np.ndarray:
+    return np.asarray(clip.template if clip.template is not None else clip.vertices[0], dtype=np.float32)
+
+
+def prepare_clips(clips: Sequence[Clip], part: str, encoder, norm: dict, styles: list[str],
+                  closure_weight: float, fixed_style: int | None = None,
+                  n_vertices: int | None = None) -> list[PreparedClip]:
+    from .audio import encode_clip
+
+    out = []
+    for clip in clips:
+        track = _clip_track(clip, part)
+        n = track.shape[0]
+        if part == "face":
+            if n_vertices is not None and track.shape[1] != n_vertices:
+                raise TopologyError(f"clip {clip.id!r} has {track.shape[1]} vertices, the model {n_vertices}")
+            target = ((track - _template(clip)) / norm["scale"]).reshape(n, -1)
+            weights = closure_weights(clip, n, closure_weight)
+        else:
+            target = (track - np.asarray(norm["mean"], np.float32)) / np.asarray(norm["std"], np.float32)
+            weights = np.ones(n, np.float32)
+        style = fixed_style if fixed_style is not None else (styles.index(clip.subject) if clip.subject in styles else -1)
+        feats = encode_clip(encoder, clip.audio, clip.sample_rate, n)
+        out.append(PreparedClip(clip.id, feats, torch.from_numpy(np.ascontiguousarray(target, np.float32)),
+                                torch.from_numpy(weights), style))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# batches, masks and losses
+
+def draw_batch(clips: list[PreparedClip], window: int, batch: int, gen: torch.Generator) -> dict:
+    """Random windows (clips shorter than ``window`` set the window for the whole batch)."""
+    window = min(window, min(c.target.shape[0] for c in clips))
+    idx = torch.randint(len(clips), (batch,), generator=gen).tolist()
+    parts = {"features": [], "target": [], "weights": [], "style": []}
+    for i in idx:
+        c = clips[i]
+        s = int(torch.randint(c.target.shape[0] - window + 1, (1,), generator=gen))
+        parts["features"].append(c.features[s:s + window])
+        parts["target"].append(c.target[s:s + window])
+        parts["weights"].append(c.weights[s:s + window])
+        parts["style"].append(c.style)
+    out = {k: torch.stack(v) for k, v in parts.items() if k != "style"}
+    out["style"] = torch.tensor(parts["style"]) if min(parts["style"]) >= 0 else None
+    return out
+
+
+def random_head_masks(batch: int, n: int, gen: torch.Generator) -> torch.Tensor:
+    """Per sample one of: no mask, sparse keyframes, an in-between gap, extrapolation (known prefix
+    or suffix). True = known."""
+    masks = torch.zeros(batch, n, dtype=torch.bool)
+    kinds = torch.randint(4, (batch,), generator=gen).tolist()
+    for b, kind in enumerate(kinds):
+        if kind == 1:
+            k = int(torch.randint(1, max(2, n // 20 + 1), (1,), generator=gen))
+            masks[b, torch.randperm(n, generator=gen)[:k]] = True
+        elif kind == 2:
+            gap = int(torch.randint(max(1, n // 8), max(2, 3 * n // 4), (1,), generator=gen))
+            start = int(torch.randint(1, max(2, n - gap), (1,), generator=gen))
+            masks[b] = True
+            masks[b, start:start + gap] = False
+        elif kind == 3:
+            k = int(torch.randint(max(1, n // 8), max(2, n // 2), (1,), generator=gen))
+            if torch.rand(1, generator=gen).item() < 0.5:
+                masks[b, :k] = True
+            else:
+                masks[b, n - k:] = True
+    return masks
+
+
+def diffusion_loss(model: Denoiser, batch: dict, schedule: NoiseSchedule, cfg: TrainConfig,
+                   gen: torch.Generator, audio_dropout: float | None = None,
+                   timesteps: torch.Tensor | None = None) -> torch.Tensor:
+    x0 = batch["target"]
+    b, n, _ = x0.shape
+    t = timesteps if timesteps is not None else torch.randint(schedule.n_steps, (b,), generator=gen)
+    a, s = (torch.from_numpy(c).float()[:, None, None] for c in schedule.q_coefficients(t.numpy()))
+    x_t = a * x0 + s * torch.randn(x0.shape, generator=gen)
+    p_drop = cfg.audio_dropout if audio_dropout is None else audio_dropout
+    keep = torch.rand(b, generator=gen) >= p_drop
+    cond = model.condition(batch["features"], n, keep)
+    mask = random_head_masks(b, n, gen) if cfg.part == "head" else None
+    pred = model(x_t, t, cond, batch["style"], known=x0, mask=mask)
+    per_frame = (pred - x0).square().mean(-1)
+    w = batch["weights"]
+    loss = (per_frame * w).sum() / w.sum()
+    loss = loss + cfg.velocity_weight * (pred.diff(dim=1) - x0.diff(dim=1)).square().mean()
+    if mask is not None and mask.any():
+        loss = loss + cfg.known_weight * per_frame[mask].mean()
+    return loss
+
+
+# ---------------------------------------------------------------------------------------------
+# the loop
+
+def _split(clips: Sequence[Clip]) -> tuple[list[Clip], list[Clip]]:
+    """Clips marked ``meta['split'] == 'val'`` validate; otherwise every tenth clip (at least one)."""
+    clips = list(clips)
+    marked = [c for c in clips if c.meta.get("split") == "val"]
+    if marked:
+        return [c for c in clips if c.meta.get("split") != "val"], marked
+    if len(clips) < 2:
+        return clips, []
+    n_val = max(1, len(clips) // 10)
+    return clips[:-n_val], clips[-n_val:]
+
+
+def _build(cfg: TrainConfig, train_clips: list[Clip], feature_dim: int, styles: list[str]) -> tuple[Denoiser, dict, dict]:
+    """Fresh model, its normalisation and extra tensors."""
+    n_styles = len(styles)
+    if cfg.part == "face":
+        template, scale = face_normalisation(train_clips)
+        kw = {"channels": cfg.channels} if cfg.channels else {}
+        model = FaceDenoiser(template.shape[0], feature_dim, n_styles=n_styles, **kw)
+        return model, {"scale": scale}, {"template": torch.from_numpy(template)}
+    mean, std = head_normalisation(train_clips)
+    kw = {"channels": cfg.channels} if cfg.channels else {}
+    return HeadDenoiser(feature_dim, n_styles=n_styles, **kw), {"mean": mean.tolist(), "std": std.tolist()}, {}
+
+
+def _add_style(model: Denoiser) -> int:
+    """Grow the style table by one row (initialised to the mean style) and return its index."""
+    width = model.channels[0]
+    old = model.style.weight.data if model.style is not None else torch.zeros(0, width)
+    table = torch.nn.Embedding(old.shape[0] + 1, width)
+    with torch.no_grad():
+        table.weight[:-1] = old
+        table.weight[-1] = old.mean(0) if old.shape[0] else 0.0
+    model.style = table
+    model.n_styles = old.shape[0] + 1
+    return old.shape[0]
+
+
+def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
+          progress: bool = True, log: Callable[[str], None] | None = None) -> Path:
+    """Train (or resume, or fine-tune) and write ``out_dir/<part>.safetensors`` + ``.json``.
+
+    A ``<part>.train_state`` file pair beside it (model + Adam state + step) makes the run resumable:
+    calling again with the same ``out_dir`` continues to ``cfg.steps``.
+    """
+    from .audio import get_encoder
+
+    out_dir = Path(out_dir)
+    train_clips, val_clips = _split(clips)
+    if not train_clips:
+        raise DifaceError("the training set is empty")
+    fps = float(train_clips[0].fps)
+    base_cfg: dict = {}
+    fixed_style = None
+    if cfg.init:
+        model, base_cfg, extra = load_model(cfg.init)
+        if base_cfg.get("part") != cfg.part:
+            raise ModelError(f"{cfg.init} is a {base_cfg.get('part')} model, not {cfg.part}")
+        enc_name, enc_cfg = base_cfg["audio_encoder"]["name"], base_cfg["audio_encoder"]["config"]
+        norm, styles = base_cfg["normalisation"], list(base_cfg.get("styles", []))
+        if cfg.new_style:
+            fixed_style = _add_style(model)
+            styles.append(cfg.new_style)
+            for name, p in model.named_parameters():
+                p.requires_grad_(name.startswith(("style.", "decoder.")))
+        encoder = get_encoder(enc_name, **enc_cfg)
+    else:
+        encoder = get_encoder(cfg.encoder, **cfg.encoder_config)
+        styles = sorted({c.subject for c in train_clips}) if cfg.styles else []
+        model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
+    n_vertices = getattr(model, "n_vertices", None)
+    train_data = prepare_clips(train_clips, cfg.part, encoder, norm, styles, cfg.closure_weight, fixed_style, n_vertices)
+    val_data = prepare_clips(val_clips, cfg.part, encoder, norm, styles, cfg.closure_weight, fixed_style, n_vertices)
+
+    params = [p for p in model.parameters() if p.requires_grad]
+    optim = torch.optim.Adam(params, lr=cfg.lr)
+    schedule = NoiseSchedule(cfg.diffusion_steps)
+    step = _resume(out_dir, cfg.part, model, optim)
+    val_loss = None
+
+    def checkpoint(final: bool) -> Path:
+        config = {
+            "part": cfg.part, "fps": fps, "tool_version": __version__,
+            "audio_encoder": {"name": encoder.name, "config": encoder.config()},
+            "normalisation": norm, "styles": styles,
+            "diffusion": {"n_steps": cfg.diffusion_steps, "schedule": "linear", "prediction": "x0"},
+            "defaults": {"sampler": cfg.sampler, "steps": min(cfg.sample_steps, cfg.diffusion_steps),
+                         "guidance": cfg.guidance},
+            "training": {**{k: v for k, v in asdict(cfg).items() if k not in ("encoder", "encoder_config")},
+                         "completed_steps": step, "val_loss": val_loss,
+                         "train_clips": len(train_data), "val_clips": len(val_data),
+                         "base": base_cfg.get("training")},
+        }
+        if cfg.part == "face":
+            config["n_vertices"] = model.n_vertices
+            config["template_sha256"] = sha256_array(extra["template"].numpy())
+        _save_state(out_dir, model, optim, step, cfg)
+        if final:
+            save_model(out_dir / cfg.part, model, config, extra)
+        return paths_for(out_dir / cfg.part)[0]
+
+    bar = _progress_bar(progress, cfg.steps, step, cfg.part)
+    model.train()
+    while step < cfg.steps:
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
+        loss = diffusion_loss(model, draw_batch(train_data, cfg.window, cfg.batch_size, gen), schedule, cfg, gen)
+        optim.zero_grad(set_to_none=True)
+        loss.backward()
+        optim.step()
+        step += 1
+        if val_data and (step % cfg.val_every == 0 or step == cfg.steps):
+            val_loss = validation_loss(model, val_data, schedule, cfg)
+            if log:
+                log(f"step {step}: train {loss.item():.4f} val {val_loss:.4f}")
+        if step % cfg.save_every == 0 and step < cfg.steps:
+            checkpoint(final=False)
+        bar.update(step, loss.item(), val_loss)
+    bar.close()
+    model.eval()
+    return checkpoint(final=True)
+
+
+@torch.no_grad()
+def validation_loss(model: Denoiser, data: list[PreparedClip], schedule: NoiseSchedule, cfg: TrainConfig,
+                    batches: int = 4) -> float:
+    """Mean loss on fixed windows, timesteps and noise (seeded), without audio dropout."""
+    was_training = model.training
+    model.eval()
+    gen = torch.Generator().manual_seed(12345)
+    total = 0.0
+    for _ in range(batches):
+        batch = draw_batch(data, cfg.window, cfg.batch_size, gen)
+        total += float(diffusion_loss(model, batch, schedule, cfg, gen, audio_dropout=0.0))
+    model.train(was_training)
+    return total / batches
+
+
+# ---------------------------------------------------------------------------------------------
+# resumable state (safetensors + JSON, never pickles)
+
+def _save_state(out_dir: Path, model: Denoiser, optim: torch.optim.Adam, step: int, cfg: TrainConfig) -> None:
+    tensors = {f"model.{k}": v for k, v in model.state_dict().items()}
+    names = {id(p): n for n, p in model.named_parameters()}
+    for group in optim.param_groups:
+        for p in group["params"]:
+            st = optim.state.get(p)
+            if st:
+                n = names[id(p)]
+                tensors[f"adam.{n}.exp_avg"] = st["exp_avg"]
+                tensors[f"adam.{n}.exp_avg_sq"] = st["exp_avg_sq"]
+                tensors[f"adam.{n}.step"] = torch.as_tensor(st["step"], dtype=torch.float32).reshape(1)
+    tensors["step"] = torch.tensor([step], dtype=torch.int64)
+    save_tensors(out_dir / f"{cfg.part}.train_state", tensors, {"step": step, "config": asdict(cfg),
+                                                 "architecture": model.architecture()})
+
+
+def _resume(out_dir: Path, part: str, model: Denoiser, optim: torch.optim.Adam) -> int:
+    st_path, json_path = paths_for(out_dir / f"{part}.train_state")
+    if not st_path.is_file():
+        return 0
+    tensors, meta = load_tensors(st_path)
+    if meta.get("architecture") != model.architecture():
+        raise ModelError(f"{st_path} was written by a different architecture; use a new --out folder")
+    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    params = dict(model.named_parameters())
+    trainable = {id(p) for g in optim.param_groups for p in g["params"]}
+    for n, p in params.items():
+        if id(p) in trainable and f"adam.{n}.exp_avg" in tensors:
+            optim.state[p] = {"step": tensors[f"adam.{n}.step"].reshape(()).clone(),
+                              "exp_avg": tensors[f"adam.{n}.exp_avg"].clone(),
+                              "exp_avg_sq": tensors[f"adam.{n}.exp_avg_sq"].clone()}
+    return int(tensors["step"][0])
+
+
+class _NoBar:
+    def update(self, *a):
+        pass
+
+    def close(self):
+        pass
+
+
+class _RichBar:
+    def __init__(self, total: int, done: int, part: str):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.progress = Progress(TextColumn(f"train {part}"), BarColumn(), MofNCompleteColumn(),
+                                 TextColumn("{task.fields[info]}"), TimeRemainingColumn())
+        self.task = self.progress.add_task("train", total=total, completed=done, info="")
+        self.progress.start()
+
+    def update(self, step, loss, val):
+        info = f"loss {loss:.4f}" + (f" val {val:.4f}" if val is not None else "")
+        self.progress.update(self.task, completed=step, info=info)
+
+    def close(self):
+        self.progress.stop()
+
+
+def _progress_bar(enabled: bool, total: int, done: int, part: str):
+    return _RichBar(total, done, part) if enabled else _NoBar()
+
+
+def read_config(path: str | Path) -> dict:
+    return json.loads(paths_for(path)[1].read_text())
