@@ -1,0 +1,24 @@
+"""The USD side of difface (pxr + numpy, never torch).
+
+Importing this package registers the difface schema plugin before anything can touch the schema
+registry: ``Plug.Registry().RegisterPlugins`` fails silently once ``Usd.SchemaRegistry()`` or the
+first ``DefinePrim`` has run in the process, so registration must come first.
+"""
+from __future__ import annotations
+
+from pxr import Plug
+
+from difface_usd_schemas import PLUGIN_DIR
+
+Plug.Registry().RegisterPlugins(str(PLUGIN_DIR))
+
+from difface_usd.stage.names import EDIT_API, FACE_API, HEAD_API  # noqa: E402
+
+__all__ = ["EDIT_API", "FACE_API", "HEAD_API", "PLUGIN_DIR", "schemas_registered"]
+
+
+def schemas_registered() -> bool:
+    """True when the difface API schemas are known to this process's schema registry."""
+    from pxr import Usd
+
+    return Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(FACE_API) is not None

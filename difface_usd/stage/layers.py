@@ -1,0 +1,85 @@
+"""Layer file handling: atomic writes, attaching result layers, reading their provenance."""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from pxr import Sdf
+
+from difface_usd.errors import OutputError
+from difface_usd.stage import names
+
+
+def atomic_export(layer: Sdf.Layer, dest: str | os.PathLike) -> None:
+    """Write ``layer`` to ``dest`` via a temporary file in the same folder and a rename.
+
+    Readers never see a half-written file, and a failed write leaves nothing behind.
+    """
+    dest = Path(dest).absolute()
+    if not dest.parent.is_dir():
+        raise OutputError(f"{dest}: folder {dest.parent} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{dest.stem}.", suffix=dest.suffix, dir=dest.parent)
+    except OSError as exc:
+        raise OutputError(f"{dest}: cannot write ({exc.strerror})") from None
+    os.close(fd)
+    try:
+        if not layer.Export(tmp):
+            raise OutputError(f"{dest}: USD could not write the layer")
+        os.replace(tmp, dest)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    loaded = Sdf.Layer.Find(str(dest))
+    if loaded is not None and loaded is not layer:
+        loaded.Reload(force=True)
+
+
+def provenance(layer: Sdf.Layer) -> dict | None:
+    """The difface provenance of a result layer, None for any other layer."""
+    data = layer.customLayerData.get(names.PROVENANCE_KEY)
+    return dict(data) if data is not None else None
+
+
+def read_provenance(path: str | os.PathLike) -> dict | None:
+    if not os.path.isfile(path):
+        return None
+    layer = Sdf.Layer.FindOrOpen(str(path))
+    return provenance(layer) if layer is not None else None
+
+
+def relative_asset_path(target: Sdf.Layer, path: str | os.PathLike) -> str:
+    """``path`` written relative to ``target``'s folder when that is possible, else absolute."""
+    path = Path(path).absolute()
+    base = Path(target.realPath).parent
+    try:
+        rel = os.path.relpath(path, base)
+    except ValueError:                                        # other drive on Windows
+        return path.as_posix()
+    return "./" + Path(rel).as_posix() if not rel.startswith("..") else Path(rel).as_posix()
+
+
+def is_attached(target: Sdf.Layer, path: str | os.PathLike) -> bool:
+    want = os.path.realpath(path)
+    return any(os.path.realpath(target.ComputeAbsolutePath(p)) == want for p in target.subLayerPaths)
+
+
+def attach_sublayer(target: Sdf.Layer, path: str | os.PathLike) -> bool:
+    """Insert ``path`` as the strongest sublayer of ``target`` (rewritten atomically).
+
+    Returns False when it is already attached.
+    """
+    if is_attached(target, path):
+        return False
+    if not target.realPath:
+        raise OutputError(f"{target.identifier}: cannot attach to a layer that has no file")
+    target.subLayerPaths.insert(0, relative_asset_path(target, path))
+    try:
+        atomic_export(target, target.realPath)
+    except BaseException:
+        del target.subLayerPaths[0]
+        raise
+    target.Reload(force=True)     # in memory == on disk again (no dirty state left behind)
+    return True

@@ -1,0 +1,196 @@
+"""Read what to synthesize from a composed stage: targets, their settings, rest pose and time range.
+
+A *target* is one synthesis: a DiffaceFaceAPI mesh, optionally with the DiffaceHeadAPI prim
+above it (sampled together, with the mesh's settings), or a DiffaceHeadAPI prim on its own.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom
+
+from difface_usd.errors import ModelError, StageError, TopologyError
+from difface_usd.stage import names
+from difface_usd.stage.audio import ShotAudio, anchored_asset_path, read_shot_audio, spatial_audio
+from difface_usd.stage.timing import Shot, shot_for_duration
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Sampling settings of a target; ``None`` means the model's own default."""
+
+    model: str | None = None
+    guidance: float | None = None
+    seed: int = 0
+    samples: int = 1
+    steps: int | None = None
+    sampler: str | None = None
+    conditioning: str = "audio"
+    style: str = ""
+    output_layer: str | None = None      # absolute path, anchored to the authoring layer
+
+    def overridden(self, **overrides) -> "Settings":
+        return replace(self, **{k: v for k, v in overrides.items() if v is not None})
+
+
+@dataclass
+class FaceInput:
+    path: str
+    rest: np.ndarray              # [V, 3] float32, the untimed points
+    face_counts: np.ndarray       # faceVertexCounts
+    face_indices: np.ndarray      # faceVertexIndices
+
+
+@dataclass
+class HeadInput:
+    path: str
+    pivot: np.ndarray             # [3] float32, local space
+    own_ops: list[str]            # the prim's xformOpOrder without the ops difface appends
+
+
+@dataclass
+class Target:
+    driver: str                   # the prim whose settings drive the synthesis
+    settings: Settings
+    shot: Shot
+    face: FaceInput | None = None
+    head: HeadInput | None = None
+    audio: ShotAudio | None = None
+    edits: list = field(default_factory=list)
+
+    @property
+    def prims(self) -> list[str]:
+        return [p.path for p in (self.face, self.head) if p is not None]
+
+    @property
+    def parts(self) -> tuple[str, ...]:
+        return tuple(part for part, p in (("face", self.face), ("head", self.head)) if p is not None)
+
+
+def _authored(prim: Usd.Prim, name: str):
+    attr = prim.GetAttribute(name)
+    return attr.Get() if attr and attr.HasAuthoredValue() else None
+
+
+def _asset(prim: Usd.Prim, name: str) -> str | None:
+    attr = prim.GetAttribute(name)
+    if not attr or not attr.HasAuthoredValue() or not attr.Get().path:
+        return None
+    return anchored_asset_path(attr)
+
+
+def read_settings(prim: Usd.Prim) -> Settings:
+    get = lambda name: prim.GetAttribute(name).Get()  # noqa: E731 - fallbacks come from the schema
+    guidance, steps, sampler = get(names.GUIDANCE), get(names.STEPS), get(names.SAMPLER)
+    model = None
+    if _asset(prim, names.MODEL):
+        model_value = prim.GetAttribute(names.MODEL).Get()
+        model = model_value.resolvedPath
+        if not model:
+            raise ModelError(f"{_asset(prim, names.MODEL)}: model not found (difface:model of {prim.GetPath()})")
+    samples = int(get(names.SAMPLES))
+    if samples < 1:
+        raise StageError(f"{prim.GetPath()}: difface:samples must be at least 1, got {samples}")
+    return Settings(
+        model=model,
+        guidance=None if guidance is None or guidance < 0 else float(guidance),
+        seed=int(get(names.SEED)),
+        samples=samples,
+        steps=None if not steps else int(steps),
+        sampler=None if sampler in (None, "default") else str(sampler),
+        conditioning=str(get(names.CONDITIONING)),
+        style=str(get(names.STYLE) or ""),
+        output_layer=_asset(prim, names.OUTPUT_LAYER),
+    )
+
+
+def read_face(prim: Usd.Prim) -> FaceInput:
+    mesh = UsdGeom.Mesh(prim)
+    rest = mesh.GetPointsAttr().Get(Usd.TimeCode.Default())
+    if rest is None or len(rest) == 0:
+        raise TopologyError(f"{prim.GetPath()}: mesh has no rest pose (untimed points)")
+    counts = mesh.GetFaceVertexCountsAttr().Get()
+    indices = mesh.GetFaceVertexIndicesAttr().Get()
+    return FaceInput(str(prim.GetPath()), np.asarray(rest, dtype=np.float32),
+                     np.asarray(counts if counts is not None else [], dtype=np.int32),
+                     np.asarray(indices if indices is not None else [], dtype=np.int32))
+
+
+def read_head(prim: Usd.Prim) -> HeadInput:
+    order = UsdGeom.Xformable(prim).GetXformOpOrderAttr().Get() or []
+    pivot = prim.GetAttribute(names.PIVOT).Get()
+    return HeadInput(str(prim.GetPath()), np.asarray(pivot, dtype=np.float32),
+                     [str(op) for op in order if str(op) not in names.RESULT_OPS])
+
+
+def check_api_prim_types(stage: Usd.Stage) -> tuple[list[Usd.Prim], list[Usd.Prim]]:
+    """The prims carrying our APIs, after checking each sits on a prim type it can drive."""
+    faces, heads = [], []
+    for prim in stage.Traverse():
+        if prim.HasAPI(names.FACE_API):
+            if not prim.IsA(UsdGeom.Mesh):
+                raise StageError(f"{prim.GetPath()}: {names.FACE_API} is applied to a "
+                                 f"{prim.GetTypeName() or 'typeless prim'}; it needs a Mesh")
+            faces.append(prim)
+        if prim.HasAPI(names.HEAD_API):
+            if not prim.IsA(UsdGeom.Xformable):
+                raise StageError(f"{prim.GetPath()}: {names.HEAD_API} is applied to a "
+                                 f"{prim.GetTypeName() or 'typeless prim'}; it needs an Xformable")
+            heads.append(prim)
+    return faces, heads
+
+
+def _paired_head(face: Usd.Prim, heads: list[Usd.Prim]) -> Usd.Prim | None:
+    head_paths = {h.GetPath(): h for h in heads}
+    parent = face.GetPath().GetParentPath()
+    while parent != Sdf.Path.absoluteRootPath and not parent.isEmpty:
+        if parent in head_paths:
+            return head_paths[parent]
+        parent = parent.GetParentPath()
+    return None
+
+
+def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
+    tcps = stage.GetTimeCodesPerSecond()
+    if audio is not None:
+        return shot_for_duration(audio.start, audio.duration, tcps)
+    if not stage.HasAuthoredTimeCodeRange():
+        raise StageError(f"{stage.GetRootLayer().identifier}: {driver.GetPath()} has no audio, and the stage "
+                         "has no startTimeCode/endTimeCode to sample over")
+    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    return Shot(float(start), int(round(end - start)) + 1, tcps)
+
+
+def read_target(stage: Usd.Stage, driver: Usd.Prim, face: Usd.Prim | None, head: Usd.Prim | None,
+                **overrides) -> Target:
+    settings = read_settings(driver).overridden(**overrides)
+    audio = None
+    targets = driver.GetRelationship(names.AUDIO_REL).GetForwardedTargets()
+    if settings.conditioning == "audio" and targets:
+        audio = read_shot_audio(spatial_audio(stage, targets[0], str(driver.GetPath())))
+    return Target(
+        driver=str(driver.GetPath()), settings=settings, shot=_shot(stage, audio, driver),
+        face=read_face(face) if face is not None else None,
+        head=read_head(head) if head is not None else None, audio=audio)
+
+
+def find_targets(stage: Usd.Stage, only: list[str] | None = None, **overrides) -> list[Target]:
+    """Every target on ``stage`` (or those containing a prim of ``only``), settings overridden."""
+    faces, heads = check_api_prim_types(stage)
+    pairs = [(f, _paired_head(f, heads)) for f in faces]
+    paired = {h.GetPath() for _, h in pairs if h is not None}
+    pairs += [(None, h) for h in heads if h.GetPath() not in paired]
+    if only:
+        wanted = set()
+        for path in only:
+            prim = stage.GetPrimAtPath(path)
+            if not prim:
+                raise StageError(f"{path}: no such prim on {stage.GetRootLayer().identifier}")
+            if not (prim.HasAPI(names.FACE_API) or prim.HasAPI(names.HEAD_API)):
+                raise StageError(f"{path}: has neither {names.FACE_API} nor {names.HEAD_API}")
+            wanted.add(prim.GetPath())
+        pairs = [(f, h) for f, h in pairs if {p.GetPath() for p in (f, h) if p is not None} & wanted]
+    if not pairs:
+        raise StageError(f"{stage.GetRootLayer().identifier}: no prim has {names.FACE_API} or {names.HEAD_API}")
+    return [read_target(stage, f if f is not None else h, f, h, **overrides) for f, h in pairs]

@@ -1,0 +1,38 @@
+"""Head rotation conversions (numpy): the engine speaks axis-angle, USD's orient op speaks quaternions.
+
+Quaternions here are ``[..., 4]`` arrays ordered (w, x, y, z), the order of ``Gf.Quatf(real, imaginary)``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def axis_angle_to_quat(rotvec: np.ndarray) -> np.ndarray:
+    rotvec = np.asarray(rotvec, dtype=np.float64)
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    half = 0.5 * angle
+    # sin(half)/angle -> 0.5 as angle -> 0; the series keeps tiny rotations exact.
+    small = angle < 1e-8
+    scale = np.where(small, 0.5 - angle**2 / 48.0, np.sin(half) / np.where(small, 1.0, angle))
+    return np.concatenate([np.cos(half), rotvec * scale], axis=-1)
+
+
+def quat_to_axis_angle(quat: np.ndarray) -> np.ndarray:
+    q = np.asarray(quat, dtype=np.float64)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.where(q[..., :1] < 0, -q, q)            # shortest rotation: w >= 0
+    sin_half = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(sin_half, q[..., :1])
+    small = sin_half < 1e-8
+    scale = np.where(small, 2.0, angle / np.where(small, 1.0, sin_half))
+    return q[..., 1:] * scale
+
+
+def nlerp(q0: np.ndarray, q1: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Normalised linear interpolation along the shorter arc (close to slerp between video frames)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    q1 = np.where(np.sum(q0 * q1, axis=-1, keepdims=True) < 0, -q1, q1)
+    w = np.asarray(weight, dtype=np.float64)[..., None]
+    q = (1.0 - w) * q0 + w * q1
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
