@@ -112,7 +112,7 @@ def build_sample_stage(path: str | Path, *, n_frames: int = 24, fps: float = 24.
         dialog.CreateAuralModeAttr(UsdMedia.Tokens.nonSpatial)
         dialog.CreatePlaybackModeAttr(UsdMedia.Tokens.onceFromStartToEnd)
         dialog.CreateStartTimeAttr(Sdf.TimeCode(start))
-        dialog.CreateEndTimeAttr(Sdf.TimeCode(start + len(jaw) - 1))
+        dialog.CreateEndTimeAttr(Sdf.TimeCode(start + len(jaw)))  # stops playing as the last frame ends
         dialog.CreateMediaOffsetAttr(0.0)
     stage.GetRootLayer().Save()
     return head

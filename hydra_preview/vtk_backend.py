@@ -131,6 +131,7 @@ class VtkRenderer:
         cam = self.plotter.camera
         cam.view_angle = camera.fov_y
         cam.clipping_range = (camera.near, camera.far)
+        self._clip = (camera.near, camera.far)
 
     def render(self, meshes: list[DrawMesh], camera: ViewCamera) -> Frame:
         w, h = self.width, self.height
@@ -151,23 +152,24 @@ class VtkRenderer:
             return empty_frame(w, h)
         self._place_camera(camera)
 
-        self.plotter.render()
+        window = self.plotter.render_window
+        window.Render()
         rgba = self._read_rgba()
         depth = self._read_depth(camera)
         for path in seen:
             self._actors[path].show(False)
-        self.plotter.render()
+        window.Render()
         encoded = self._read_rgba()[..., :3]
         for path in seen:
             self._actors[path].show(True)
 
         covered = np.isfinite(depth)
-        normal = encoded * 2.0 - 1.0
-        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-6)
-        normal[~covered] = 0.0
+        normal = np.zeros((h, w, 3), np.float32)
+        n = encoded[covered] * 2.0 - 1.0
+        normal[covered] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-6)
         rgba[..., 3] = covered
-        rgba[~covered] = 0.0
-        return Frame(rgba, depth, normal.astype(np.float32))
+        rgba[..., :3] *= covered[..., None]
+        return Frame(rgba, depth, normal)
 
     def _read_rgba(self) -> np.ndarray:
         import vtk
@@ -186,7 +188,7 @@ class VtkRenderer:
         arr = vtk.vtkFloatArray()
         self.plotter.render_window.GetZbufferData(0, 0, w - 1, h - 1, arr)
         zb = vtk_to_numpy(arr).reshape(h, w)[::-1].astype(np.float64)
-        near, far = self.plotter.camera.clipping_range
+        near, far = self._clip
         with np.errstate(divide="ignore"):
             depth = 2.0 * near * far / (far + near - (2.0 * zb - 1.0) * (far - near))  # GL depth -> eye depth
         depth[zb >= 1.0] = np.inf

@@ -1,0 +1,60 @@
+"""EXR frames through OpenEXR: RGBA half, Z and N.x/N.y/N.z float, ZIP, typed metadata.
+
+Written to a temporary file in the destination folder and renamed, so a reader never sees a
+half-written frame. Channel arrays are made C-contiguous: OpenEXR silently garbles strided views.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+
+from difface_usd.errors import OutputError
+
+from .raster import Frame
+
+
+def frame_path(out_dir: Path, name: str, frame: int, ext: str) -> Path:
+    """`name.####.ext`, the stage's frame number padded to four digits (negative frames keep their sign)."""
+    return Path(out_dir) / f"{name}.{frame:04d}.{ext}"
+
+
+def write_exr(path: Path, frame: Frame, metadata: dict) -> None:
+    """Write one frame. `metadata` values: int, float or str (EXR int / double / string)."""
+    path = Path(path)
+    depth = np.where(np.isfinite(frame.depth), frame.depth, np.inf).astype(np.float32)
+    channels = {
+        "RGBA": np.ascontiguousarray(frame.rgba, dtype=np.float16),
+        "Z": np.ascontiguousarray(depth),
+        "N.x": np.ascontiguousarray(frame.normal[..., 0], dtype=np.float32),
+        "N.y": np.ascontiguousarray(frame.normal[..., 1], dtype=np.float32),
+        "N.z": np.ascontiguousarray(frame.normal[..., 2], dtype=np.float32),
+    }
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header.update(metadata)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with OpenEXR.File(header, channels) as exr:
+            exr.write(str(tmp))
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write EXR ({exc.strerror or exc})") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:
+    """(channels by name, header) of an EXR file; the arrays are copies that outlive the file."""
+    with OpenEXR.File(str(path), separate_channels=True) as exr:
+        header = dict(exr.header())
+        channels = {name: ch.pixels.copy() for name, ch in exr.channels().items()}
+    return channels, header
+
+
+def display_rgb(channels: dict[str, np.ndarray]) -> np.ndarray:
+    """Linear RGB [H, W, 3] float32 of a frame read back with `read_exr`."""
+    return np.dstack([channels[c].astype(np.float32) for c in "RGB"])

@@ -1,0 +1,308 @@
+"""`render()`: the composed stage -> EXR frames, sRGB proxies, a contact sheet and review movies.
+
+Frames are cut into contiguous chunks and spread over worker processes (spawned, each with its
+own opened stage and its own VTK window); the parent does the framing before and the sheet and
+movies after. Everything a run writes goes through a temporary file and a rename.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from difface_usd.errors import DifaceError, OutputError, StageError
+
+from .camera import ViewCamera
+from .exr import frame_path, write_exr
+from .review import contact_sheet, display_image, encode_movie, pick_evenly, write_image
+from .scene import Shot
+
+BACKENDS = ("auto", "vtk", "raster")
+CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
+PREFERRED_VARIANT_SET = "diffaceSample"  # the result layer's set of samples (difface_usd.stage.names)
+CONTACT_FRAMES = 12
+
+
+@dataclass
+class RenderReport:
+    stage: str
+    backend: str                       # "vtk" or "raster": what actually drew
+    renderer: str                      # backend with version and GL window class
+    fallback_reason: str | None        # why "auto" did not use VTK
+    frames: list[int]
+    resolution: tuple[int, int]
+    camera: str
+    variants: list[str]                # "" for the selected variant
+    exrs: list[str] = field(default_factory=list)
+    proxies: list[str] = field(default_factory=list)
+    contact_sheets: list[str] = field(default_factory=list)
+    movies: list[str] = field(default_factory=list)
+    seconds: float = 0.0               # wall time of the whole call
+    fps: float = 0.0                   # frames written (all variants) per second of render time
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2)
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What a worker needs to render one chunk; plain data so it pickles."""
+    stage_path: str
+    selection: tuple                   # ((prim_path, set_name), variant) or ()
+    variant: str
+    name: str
+    frames: tuple[int, ...]
+    out_dir: str
+    resolution: tuple[int, int]
+    camera: ViewCamera
+    backend: str
+    metadata: tuple                    # ((key, value), ...) shared by every frame
+
+
+def parse_frames(frames, shot: Shot) -> list[int]:
+    """None -> the stage's range; (a, b) or "A:B" -> a..b inclusive, inside the stage's range."""
+    first, last = shot.frame_range()
+    if frames is None:
+        return list(range(first, last + 1))
+    if isinstance(frames, str):
+        try:
+            a, b = (int(x) for x in frames.split(":"))
+        except ValueError:
+            raise StageError(f"{shot.path}: --frames '{frames}' is not A:B (two whole frame numbers)") from None
+    else:
+        a, b = (int(x) for x in frames)
+    if a > b or a < first or b > last:
+        raise StageError(f"{shot.path}: frames {a}:{b} are not inside the shot's frames {first}:{last}")
+    return list(range(a, b + 1))
+
+
+def variant_selections(shot: Shot, variants: str) -> list[tuple[tuple, str]]:
+    """[(selection, label)]: the selected variant only, or every variant of one variant set.
+    `variants` is "selected", "all" (the diffaceSample set, else the stage's only variant set)
+    or "/Prim{set}" to name the set."""
+    if variants == "selected":
+        return [((), "")]
+    sets = shot.variant_sets()
+    if variants == "all":
+        preferred = [s for s in sets if s[1] == PREFERRED_VARIANT_SET]
+        chosen = preferred or sets
+        if len(chosen) != 1:
+            listing = ", ".join(f"{p}{{{n}}}" for p, n, _ in chosen) or "none"
+            raise StageError(f"{shot.path}: --variants all needs exactly one variant set with 2+ variants, "
+                             f"found {listing}; name one as /Prim{{set}}")
+        prim_path, set_name, names = chosen[0]
+    else:
+        prim_path, _, rest = variants.partition("{")
+        set_name = rest.rstrip("}")
+        names = list(shot.variant_set(prim_path, set_name).GetVariantNames())
+    return [((((prim_path, set_name), name),), name) for name in names]
+
+
+def resolve_backend(backend: str) -> tuple[str, str | None]:
+    """(backend to use, why VTK is not used under "auto")."""
+    if backend not in BACKENDS:
+        raise DifaceError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
+    if backend == "raster":
+        return "raster", None
+    from .vtk_backend import vtk_probe
+
+    probe = vtk_probe()
+    if probe == "ok":
+        return "vtk", None
+    if backend == "vtk":
+        raise DifaceError(f"VTK cannot render off-screen here ({probe}); install the Mesa GL packages "
+                          "(libegl1 libgl1-mesa-dri or libosmesa6) or use --backend raster")
+    return "raster", f"VTK unavailable: {probe}"
+
+
+def _make_renderer(backend: str, width: int, height: int):
+    if backend == "vtk":
+        from .vtk_backend import VtkRenderer
+        return VtkRenderer(width, height)
+    from .raster import RasterRenderer
+    return RasterRenderer(width, height)
+
+
+_WORKER_STATE: dict = {}  # per process: opened shots by selection, and the one renderer
+
+
+def _render_job(job: _Job) -> list[tuple[str, int, str, str, str]]:
+    """Render a chunk of frames; returns (variant, frame, exr path, proxy path, renderer) per frame."""
+    shots = _WORKER_STATE.setdefault("shots", {})
+    key = (job.stage_path, job.selection)
+    if key not in shots:
+        shots[key] = Shot(job.stage_path, dict(job.selection))
+    shot = shots[key]
+    renderer_key = (job.backend, job.resolution)
+    if _WORKER_STATE.get("renderer_key") != renderer_key:
+        if "renderer" in _WORKER_STATE:
+            _WORKER_STATE["renderer"].close()
+        _WORKER_STATE["renderer"] = _make_renderer(job.backend, *job.resolution)
+        _WORKER_STATE["renderer_key"] = renderer_key
+    renderer = _WORKER_STATE["renderer"]
+    out_dir = Path(job.out_dir)
+    written = []
+    for frame in job.frames:
+        image = renderer.render(shot.meshes(frame), job.camera)
+        metadata = dict(job.metadata)
+        metadata.update(frame=int(frame), timeCode=float(frame), renderer=renderer.describe())
+        exr = frame_path(out_dir, job.name, frame, "exr")
+        write_exr(exr, image, metadata)
+        label = f"{job.variant}  {frame:04d}" if job.variant else f"{frame:04d}"
+        proxy = frame_path(out_dir, job.name, frame, "jpg")
+        write_image(proxy, display_image(image.rgba[..., :3], label))
+        written.append((job.variant, frame, str(exr), str(proxy), renderer.describe()))
+    return written
+
+
+def _worker_count(workers: int | None, n_jobs: int) -> int:
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(workers or cores, n_jobs))
+
+
+def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple[str, int, str, str, str]]:
+    total = sum(len(j.frames) for j in jobs)
+    done, results = 0, []
+    if workers == 1:
+        for job in jobs:
+            results += _render_job(job)
+            done += len(job.frames)
+            if progress:
+                progress(done, total)
+        return results
+    # spawn, not fork: pxr and VTK hold threads and GL state that must not be forked.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(_render_job, job) for job in jobs]
+        for future in as_completed(futures):
+            part = future.result()
+            results += part
+            done += len(part)
+            if progress:
+                progress(done, total)
+    return results
+
+
+def _movie_audio(shot: Shot, frames: list[int], out_dir: Path, name: str) -> Path | None:
+    """A WAV of the dialogue heard over `frames`, starting at the first frame (silence before
+    the clip starts), or None when the stage has no SpatialAudio prim."""
+    from pxr import Usd, UsdMedia
+
+    prims = [p for p in shot.stage.Traverse(Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
+             if p.IsA(UsdMedia.SpatialAudio)]
+    if not prims:
+        return None
+    import soundfile
+
+    from difface_usd.stage.audio import read_shot_audio
+
+    audio = read_shot_audio(UsdMedia.SpatialAudio(prims[0]))
+    tcps, rate = shot.time_codes_per_second, audio.sample_rate
+    lead = int(round((frames[0] - audio.start) / tcps * rate))   # samples of the clip before frame 0
+    length = int(round(len(frames) / tcps * rate))
+    clip = audio.samples[max(lead, 0):max(lead, 0) + length] if lead >= 0 else \
+        np.concatenate([np.zeros(-lead, np.float32), audio.samples])[:length]
+    if len(clip) == 0:
+        return None
+    wav = out_dir / f".{name}.{os.getpid()}.audio.wav"
+    soundfile.write(str(wav), clip, rate, subtype="PCM_16")
+    return wav
+
+
+def _read_rgb8(path: str) -> np.ndarray:
+    import OpenImageIO as oiio
+
+    buf = oiio.ImageBuf(path)
+    return np.ascontiguousarray(buf.get_pixels(oiio.UINT8)[..., :3])
+
+
+def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=None, backend="auto",
+           variants="selected", movie=False, progress=None, workers=None) -> RenderReport:
+    """Render the composed stage at `stage_path` into `out_dir`. See docs/preview.md."""
+    started = time.perf_counter()
+    width, height = (int(v) for v in resolution)
+    if width < 8 or height < 8:
+        raise DifaceError(f"resolution {width}x{height} is too small (8x8 at least)")
+    shot = Shot(stage_path)
+    stage_file = str(Path(stage_path).resolve())
+    frame_list = parse_frames(frames, shot)
+    selections = variant_selections(shot, variants)
+    used, fallback = resolve_backend(backend)
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create output folder ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise OutputError(f"{out}: output folder is not writable")
+
+    # One camera for the whole shot and every variant, so frames and samples line up.
+    shots = {sel: (shot if not sel else Shot(stage_path, dict(sel))) for sel, _ in selections}
+    if camera:
+        view = shot.camera(camera, frame_list, width / height)
+    else:
+        boxes = [s.bounds(frame_list) for s in shots.values()]
+        lo = np.min([b[0] for b in boxes], axis=0)
+        hi = np.max([b[1] for b in boxes], axis=0)
+        from pxr import UsdGeom
+
+        from .camera import frame_bounds
+        view = frame_bounds(lo, hi, width / height, up_axis=UsdGeom.GetStageUpAxis(shot.stage))
+
+    stem = Path(stage_path).stem
+    jobs = []
+    for selection, label in selections:
+        s = shots[selection]
+        metadata = (("stagePath", stage_file), ("provenance", s.provenance()),
+                    ("variant", s.selected_variants()), ("camera", view.name),
+                    ("framesPerSecond", float(s.stage.GetFramesPerSecond())))
+        name = f"{stem}_{label}" if label else stem
+        for i in range(0, len(frame_list), CHUNK):
+            jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
+                             (width, height), view, used, metadata))
+
+    render_start = time.perf_counter()
+    results = _run_jobs(jobs, _worker_count(workers, len(jobs)), progress)
+    render_seconds = time.perf_counter() - render_start
+    names = {job.variant: job.name for job in jobs}
+    by_variant: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
+    for label, frame, exr, proxy, _ in results:
+        by_variant[label][frame] = (exr, proxy)
+
+    report = RenderReport(stage_file, used, results[0][4], fallback, frame_list, (width, height), view.name,
+                          [label for _, label in selections])
+    for label, done in by_variant.items():
+        report.exrs += [done[f][0] for f in frame_list]
+        report.proxies += [done[f][1] for f in frame_list]
+        sheet_path = out / f"{names[label]}_contact.png"
+        picked = pick_evenly(frame_list, CONTACT_FRAMES)
+        write_image(sheet_path, contact_sheet([_read_rgb8(done[f][1]) for f in picked]))
+        report.contact_sheets.append(str(sheet_path))
+
+    if movie:
+        wav = _movie_audio(shot, frame_list, out, stem)
+        try:
+            tcps = shot.time_codes_per_second
+            for label, done in by_variant.items():
+                path = out / f"{names[label]}.mp4"
+                encode_movie(path, (_read_rgb8(done[f][1]) for f in frame_list), tcps, (width, height), wav)
+                report.movies.append(str(path))
+            if len(by_variant) > 1:
+                path = out / f"{stem}_variants.mp4"
+                labels = list(by_variant)
+                encode_movie(path, (np.hstack([_read_rgb8(by_variant[v][f][1]) for v in labels])
+                                    for f in frame_list), tcps, (width * len(labels), height), wav)
+                report.movies.append(str(path))
+        finally:
+            if wav is not None:
+                wav.unlink(missing_ok=True)
+
+    report.seconds = time.perf_counter() - started
+    report.fps = len(results) / render_seconds if render_seconds > 0 else 0.0
+    return report
+
