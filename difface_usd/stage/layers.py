@@ -50,10 +50,10 @@ def read_provenance(path: str | os.PathLike) -> dict | None:
     return provenance(layer) if layer is not None else None
 
 
-def relative_asset_path(target: Sdf.Layer, path: str | os.PathLike) -> str:
-    """``path`` written relative to ``target``'s folder when that is possible, else absolute."""
+def relative_asset_path(target: Sdf.Layer, path: str | os.PathLike, base: Path | None = None) -> str:
+    """``path`` written relative to ``target``'s folder (or ``base``, for a layer not yet on disk)."""
     path = Path(path).absolute()
-    base = Path(target.realPath).parent
+    base = base or Path(target.realPath).parent
     try:
         rel = os.path.relpath(path, base)
     except ValueError:                                        # other drive on Windows
@@ -83,3 +83,18 @@ def attach_sublayer(target: Sdf.Layer, path: str | os.PathLike) -> bool:
         raise
     target.Reload(force=True)     # in memory == on disk again (no dirty state left behind)
     return True
+
+
+def shadowing_opinions(layers: list[Sdf.Layer], properties: list[str]) -> list[str]:
+    """``prim.property`` paths of ``properties`` that one of ``layers`` already authors a value for.
+
+    A result layer inserted below such a layer cannot override those values.
+    """
+    found = []
+    for prop in properties:
+        for layer in layers:
+            spec = layer.GetPropertyAtPath(prop)
+            if spec is not None and (spec.HasDefaultValue() or layer.GetNumTimeSamplesForPath(prop)):
+                found.append(f"{prop} in {layer.realPath or layer.identifier}")
+                break
+    return found

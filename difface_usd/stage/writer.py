@@ -83,13 +83,24 @@ def _in_sample(root: Sdf.Path, host: Sdf.Path, prim: str) -> Sdf.Path:
     return Sdf.Path(prim).ReplacePrefix(host, root)
 
 
+def layer_data(value):
+    """``value`` as customLayerData can store it: no None, typed arrays for lists."""
+    if isinstance(value, dict):
+        return {str(k): layer_data(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        if all(isinstance(v, str) for v in value):
+            return Vt.StringArray([str(v) for v in value])
+        return Vt.DoubleArray([float(v) for v in value])
+    return value
+
+
 def build_result_layer(results: list[TargetResult], tcps: float, provenance: dict) -> Sdf.Layer:
     layer = Sdf.Layer.CreateAnonymous("difface_result.usdc")
     # Without these a 30 tcps stage would read a 24 tcps default and retime every sample.
     layer.timeCodesPerSecond = layer.framesPerSecond = tcps
     layer.startTimeCode = min(r.shot.start for r in results)
     layer.endTimeCode = max(r.shot.end for r in results)
-    layer.customLayerData = {names.PROVENANCE_KEY: provenance}
+    layer.customLayerData = {names.PROVENANCE_KEY: layer_data(provenance)}
     with Sdf.ChangeBlock():
         for result in results:
             times = result.shot.times

@@ -1,0 +1,347 @@
+"""``process_stage``: stage reader -> engine -> result layer. Behind ``difface process``.
+
+The engine (torch) is imported only when a synthesis actually runs, so an unchanged rerun and
+every early error stay cheap.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from difface_usd import __version__
+from difface_usd.errors import OutputError, StageError, TopologyError
+from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
+from difface_usd.stage.current import current_orient, current_points
+from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
+from difface_usd.stage.layers import attach_sublayer, provenance, read_provenance, shadowing_opinions
+from difface_usd.stage.request import Target, find_targets
+from difface_usd.stage.stage_io import open_stage
+from difface_usd.stage.writer import TargetResult, write_result_layer
+
+USD_SUFFIXES = (".usdc", ".usda", ".usd")
+
+
+@dataclass
+class Plan:
+    """One target with the edits that apply to it."""
+
+    target: Target
+    edits: list[Edit]
+    face: PartPlan | None = None
+    head: PartPlan | None = None
+
+
+@dataclass
+class Summary:
+    """What ``process_stage`` did; ``as_dict()`` is the ``--json`` output."""
+
+    stage: str
+    output: str
+    written: bool
+    request_hash: str
+    prims: list[str]
+    frames: dict[str, dict]
+    samples: int
+    edits: list[str]
+    attached_to: str | None = None
+    warnings: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def attach_hint(self) -> str:
+        return (f"attach it with `difface process {self.stage} --attach`, or add "
+                f"@{self.output}@ to the subLayers of {self.stage} (or of an edit layer)")
+
+    def as_dict(self) -> dict:
+        return {"stage": self.stage, "output": self.output, "written": self.written,
+                "unchanged": not self.written, "requestHash": self.request_hash, "prims": self.prims,
+                "frames": self.frames, "samples": self.samples, "edits": self.edits,
+                "attachedTo": self.attached_to, "warnings": self.warnings, "timings": self.timings}
+
+
+def _applied_edits(stage, exclude: str | None) -> set[str]:
+    """Edit keys already applied by result layers in the stack (other than ``exclude``)."""
+    applied = set()
+    for layer in stage.GetLayerStack(includeSessionLayers=False):
+        if exclude and layer.realPath and os.path.realpath(layer.realPath) == os.path.realpath(exclude):
+            continue
+        applied.update(str(k) for k in (provenance(layer) or {}).get("appliedEdits", []))
+    return applied
+
+
+def _target_prims(stage, target: Target):
+    return [stage.GetPrimAtPath(p) for p in target.prims]
+
+
+def _n_vertices(target: Target) -> int | None:
+    return len(target.face.rest) if target.face is not None else None
+
+
+def _default_output(stage, targets: list[Target]) -> str:
+    root = Path(stage.GetRootLayer().realPath)
+    base = root.with_name(f"{root.stem}.difface.usdc")
+    applied = _applied_edits(stage, exclude=str(base))
+    pending = sorted({e.name for t in targets
+                      for e in read_edits(_target_prims(stage, t), t.shot, _n_vertices(t), applied)})
+    return str(base if not pending else root.with_name(f"{root.stem}.difface.{'_'.join(pending)}.usdc"))
+
+
+def choose_output(stage, targets: list[Target], output: str | None) -> str:
+    authored = [t.settings.output_layer for t in targets if t.settings.output_layer]
+    path = output or (authored[0] if authored else None) or _default_output(stage, targets)
+    path = os.path.abspath(path)
+    if Path(path).suffix not in USD_SUFFIXES:
+        raise OutputError(f"{path}: result layers must be {', '.join(USD_SUFFIXES)} files")
+    return path
+
+
+def _check_output(stage, output: str) -> None:
+    """Refuse to overwrite anything that is not one of our result layers; fail before sampling."""
+    real = os.path.realpath(output)
+    for layer in stage.GetUsedLayers():
+        if layer.realPath and os.path.realpath(layer.realPath) == real and provenance(layer) is None:
+            raise OutputError(f"{output}: is a source layer of {stage.GetRootLayer().realPath}; refusing to write it")
+    if os.path.exists(output) and read_provenance(output) is None:
+        raise OutputError(f"{output}: exists and is not a difface result layer; refusing to overwrite it")
+    folder = os.path.dirname(output)
+    if not os.path.isdir(folder):
+        raise OutputError(f"{output}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{output}: folder {folder} is not writable")
+
+
+def plan_edits(stage, targets: list[Target], output: str) -> list[Plan]:
+    applied = _applied_edits(stage, exclude=output)
+    plans = []
+    for target in targets:
+        edits = read_edits(_target_prims(stage, target), target.shot, _n_vertices(target), applied)
+        plan = Plan(target, edits)
+        if edits and target.face is not None:
+            plan.face = plan_part(edits, "face", target.shot,
+                                  current_points(stage.GetPrimAtPath(target.face.path), target.shot))
+        if edits and target.head is not None:
+            plan.head = plan_part(edits, "head", target.shot,
+                                  current_orient(stage.GetPrimAtPath(target.head.path), target.shot))
+        plans.append(plan)
+    return plans
+
+
+def _sha(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(str(a.shape).encode() + np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _part_fingerprint(part: PartPlan | None) -> dict | None:
+    if part is None:
+        return None
+    keys = sorted(part.keys)
+    arrays = [part.regenerate] + [part.keys[k] for k in keys]
+    if part.current is not None:
+        arrays.append(part.current)
+    return {"keys": keys, "arrays": _sha(*arrays)}
+
+
+def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
+    """Hash of everything that determines the result layer; equal hashes mean an unchanged rerun."""
+    items = []
+    for plan in plans:
+        t = plan.target
+        s = t.settings
+        items.append({
+            "driver": t.driver, "prims": t.prims,
+            "settings": [s.seed, s.samples, s.steps, s.sampler, s.guidance, s.conditioning, s.style],
+            "model": model_hashes[s.model or ""],
+            "shot": [t.shot.start, t.shot.n_frames, t.shot.tcps],
+            "audio": [t.audio.sha256, t.audio.start, t.audio.media_offset, len(t.audio.samples)] if t.audio else None,
+            "face": _sha(t.face.rest, t.face.face_counts, t.face.face_indices) if t.face else None,
+            "head": [t.head.pivot.tolist(), t.head.own_ops] if t.head else None,
+            "edits": [e.key for e in plan.edits],
+            "facePlan": _part_fingerprint(plan.face), "headPlan": _part_fingerprint(plan.head),
+        })
+    blob = json.dumps({"tool": __version__, "targets": items}, sort_keys=True, default=float)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def check_topology(target: Target, face_model) -> None:
+    """The mesh must have the model's vertex count and a valid face list."""
+    face = target.face
+    if face is None or face_model is None:
+        return
+    expected = int(face_model.template.shape[0])
+    if len(face.rest) != expected:
+        raise TopologyError(f"{face.path}: mesh has {len(face.rest)} points, the face model "
+                            f"{face_model.path} expects {expected}")
+    if face.face_indices.size and (face.face_indices.min() < 0 or face.face_indices.max() >= expected):
+        raise TopologyError(f"{face.path}: faceVertexIndices reach outside the {expected} points")
+    if int(face.face_counts.sum()) != face.face_indices.size:
+        raise TopologyError(f"{face.path}: faceVertexCounts sum to {int(face.face_counts.sum())} but there are "
+                            f"{face.face_indices.size} faceVertexIndices")
+
+
+def _engine_edits(plan: Plan, fps: float, n_model: int):
+    from difface_usd.engine.api import Edits
+
+    t = plan.target
+    edits = Edits()
+    if plan.face is not None:
+        edits.face_values, edits.face_mask = face_known(plan.face, t.shot, fps, n_model, t.face.rest)
+    if plan.head is not None:
+        edits.head_values, edits.head_mask = head_known(plan.head, t.shot, fps, n_model)
+    return edits
+
+
+def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, dict]:
+    from difface_usd.engine.api import synthesize
+
+    t = plan.target
+    fps = next(m.fps for m in (models.face, models.head) if m is not None)
+    n_model = t.shot.model_frames(fps) if t.audio is None else int(round(t.audio.duration * fps))
+    synthesis = synthesize(
+        (t.audio.samples, t.audio.sample_rate) if t.audio else None,
+        model=models, seed=t.settings.seed, samples=t.settings.samples, steps=t.settings.steps,
+        sampler=t.settings.sampler, guidance=t.settings.guidance,
+        edits=_engine_edits(plan, fps, n_model) if plan.edits else None,
+        frames=n_model if t.audio is None else None,
+        template=t.face.rest if t.face else None, parts=t.parts, progress=progress,
+        style=t.settings.style or None)
+    result = TargetResult(t.shot)
+    if t.face is not None:
+        result.face_path = t.face.path
+        result.points = paste(face_on_stage(synthesis.face, synthesis.fps, t.shot), plan.face)
+    if t.head is not None:
+        result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
+        result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
+    return result, synthesis.provenance
+
+
+def written_properties(plans: list[Plan]) -> list[str]:
+    props = []
+    for plan in plans:
+        if plan.target.face is not None:
+            props += [f"{plan.target.face.path}.points", f"{plan.target.face.path}.extent"]
+        if plan.target.head is not None:
+            props += [f"{plan.target.head.path}.xformOpOrder"]
+    return props
+
+
+def _stronger_layers(stage, target_layer) -> list:
+    """Layers whose opinions beat a sublayer inserted at the top of ``target_layer``."""
+    root = stage.GetRootLayer()
+    return [target_layer] if target_layer is root else [root, target_layer]
+
+
+def _attach_layer(stage, attach_to: str | None):
+    if attach_to is None:
+        return stage.GetRootLayer()
+    want = os.path.realpath(attach_to)
+    for layer in stage.GetLayerStack(includeSessionLayers=False):
+        if layer.realPath and os.path.realpath(layer.realPath) == want:
+            return layer
+    raise OutputError(f"{attach_to}: not a layer of {stage.GetRootLayer().realPath}'s layer stack")
+
+
+def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = None, output: str | None = None,
+                  model: str | None = None, samples: int | None = None, seed: int | None = None,
+                  steps: int | None = None, sampler: str | None = None, guidance: float | None = None,
+                  attach: bool = False, attach_to: str | None = None, force: bool = False,
+                  progress: Callable[[str, int, int], None] | None = None) -> Summary:
+    """Synthesize every (or the chosen) difface prim of a stage into one result layer.
+
+    Flags override the authored values for this run only. ``progress(prim, done, total)`` reports
+    denoising steps. The stage's own layers are never written, except the root (or ``attach_to``)
+    layer when attaching.
+    """
+    timings = {}
+    clock = time.perf_counter()
+    stage = open_stage(stage_path)
+    overrides = dict(model=model and os.path.abspath(model), samples=samples, seed=seed, steps=steps,
+                     sampler=sampler, guidance=guidance)
+    targets = find_targets(stage, prims, **overrides)
+    out = choose_output(stage, targets, output)
+    _check_output(stage, out)
+    if any(os.path.realpath(l.realPath) == os.path.realpath(out) for l in stage.GetUsedLayers() if l.realPath):
+        # Read the stage as it is without this result: the rerun and the edits see the same inputs.
+        stage.MuteLayer(_layer_identifier(stage, out))
+        targets = find_targets(stage, prims, **overrides)
+    plans = plan_edits(stage, targets, out)
+    timings["read"] = time.perf_counter() - clock
+
+    from difface_usd.engine.api import load_models
+
+    clock = time.perf_counter()
+    loaded = {}
+    for plan in plans:
+        key = plan.target.settings.model or ""
+        if key not in loaded:
+            loaded[key] = load_models(plan.target.settings.model)
+        check_topology(plan.target, loaded[key].face if plan.target.face else None)
+    model_hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
+    req = request_hash(plans, model_hashes)
+    timings["load"] = time.perf_counter() - clock
+
+    will_attach = attach or attach_to is not None
+    target_layer = _attach_layer(stage, attach_to)
+    shadowed = shadowing_opinions(_stronger_layers(stage, target_layer), written_properties(plans))
+    if shadowed and will_attach:
+        raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "
+                         "could not override it; author the mesh/head in a referenced asset or a sublayer")
+
+    previous = read_provenance(out)
+    written = force or previous is None or previous.get("requestHash") != req
+    target_info = {}
+    if written:
+        clock = time.perf_counter()
+        results = []
+        for plan in plans:
+            report = (lambda d, n, p=plan.target.driver: progress(p, d, n)) if progress else None
+            result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
+            results.append(result)
+            target_info[plan.target.driver] = {"prims": plan.target.prims, "engine": engine_prov}
+        timings["synthesize"] = time.perf_counter() - clock
+        clock = time.perf_counter()
+        first = plans[0].target
+        prov = {
+            "toolVersion": __version__, "requestHash": req,
+            "modelHash": model_hashes[first.settings.model or ""],
+            "seed": first.settings.seed, "samples": first.settings.samples,
+            "sampler": first.settings.sampler or "default", "steps": first.settings.steps or 0,
+            "guidance": -1.0 if first.settings.guidance is None else first.settings.guidance,
+            "audioHash": first.audio.sha256 if first.audio else "",
+            "stage": stage.GetRootLayer().realPath,
+            "appliedEdits": [e.key for p in plans for e in p.edits],
+            "targets": target_info,
+        }
+        write_result_layer(out, results, stage.GetTimeCodesPerSecond(), prov)
+        timings["write"] = time.perf_counter() - clock
+
+    attached_to = None
+    if will_attach:
+        attach_sublayer(target_layer, out)
+        attached_to = target_layer.realPath
+    frames = {p.target.driver: {"start": p.target.shot.start, "end": p.target.shot.end,
+                                "count": p.target.shot.n_frames, "timeCodesPerSecond": p.target.shot.tcps}
+              for p in plans}
+    return Summary(stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=req,
+                   prims=[p for plan in plans for p in plan.target.prims], frames=frames,
+                   samples=max(p.target.settings.samples for p in plans),
+                   edits=[f"{e.prim}:{e.name}" for p in plans for e in p.edits],
+                   attached_to=attached_to,
+                   warnings=[f"{s}: the result cannot override it from a sublayer" for s in shadowed],
+                   timings={k: round(v, 4) for k, v in timings.items()})
+
+
+def _layer_identifier(stage, path: str) -> str:
+    real = os.path.realpath(path)
+    for layer in stage.GetUsedLayers():
+        if layer.realPath and os.path.realpath(layer.realPath) == real:
+            return layer.identifier
+    return path
