@@ -9,23 +9,15 @@ from __future__ import annotations
 
 import argparse
 import resource
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
-
-def babble(sr: int, seconds: float, seed: int = 0) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    out = np.zeros(int(sr * seconds), np.float32)
-    pos = int(0.1 * sr)
-    while pos < len(out):
-        n = int(rng.uniform(0.12, 0.25) * sr)
-        t = np.arange(min(n, len(out) - pos)) / sr
-        f0 = rng.uniform(90, 220)
-        out[pos:pos + len(t)] = 0.2 * sum(np.sin(2 * np.pi * f0 * k * t) / k for k in range(1, 8)) * np.hanning(len(t))
-        pos += n + int(rng.uniform(0.03, 0.15) * sr)
-    return out
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from helpers_audio import babble  # noqa: E402  (the same signal the audio tests use)
 
 
 def parity(samples: np.ndarray, sr: int) -> str:

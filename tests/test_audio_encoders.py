@@ -3,25 +3,12 @@ import numpy as np
 import pytest
 import torch
 
+from helpers_audio import babble
+
 from difface_usd.engine.audio import available_encoders, clear_memory_cache, encode_clip, get_encoder
 from difface_usd.engine.audio.base import AudioEncoder
 from difface_usd.engine.audio.features import (crossfade, mel_filterbank, plan_windows, resample_to_frames,
                                                whisper_log_mel)
-
-
-def babble(sr, seconds, seed=0):
-    """Speech-like test signal: 120-250 ms harmonic bursts (varying pitch) separated by short gaps."""
-    rng = np.random.default_rng(seed)
-    out = np.zeros(int(sr * seconds), np.float32)
-    pos = int(0.1 * sr)
-    while pos < len(out):
-        n = int(rng.uniform(0.12, 0.25) * sr)
-        t = np.arange(min(n, len(out) - pos)) / sr
-        f0 = rng.uniform(90, 220)
-        burst = sum(np.sin(2 * np.pi * f0 * k * t) / k for k in range(1, 8))
-        out[pos:pos + len(t)] = 0.2 * burst * np.hanning(len(t))
-        pos += n + int(rng.uniform(0.03, 0.15) * sr)
-    return out
 
 
 def test_registry():

@@ -14,6 +14,12 @@ from difface_usd.errors import AudioError, DatasetError
 TRAIN, TEST = SUBJECTS["train"][0], SUBJECTS["test"][1]
 
 
+def make_folders(root, *names):
+    for name in names:
+        (root / name).mkdir(parents=True)
+    return root
+
+
 def write_wav(path, seconds, sr=22050, seed=0):
     rng = np.random.default_rng(seed)
     sf.write(path, (0.1 * rng.standard_normal(int(seconds * sr))).astype(np.float32), sr)
@@ -21,9 +27,7 @@ def write_wav(path, seconds, sr=22050, seed=0):
 
 @pytest.fixture
 def vocaset(tmp_path):
-    root = tmp_path / "voca"
-    (root / "vertices_npy").mkdir(parents=True)
-    (root / "wav").mkdir()
+    root = make_folders(tmp_path / "voca", "vertices_npy", "wav")
     rng = np.random.default_rng(1)
     templates = {}
     for subject in (TRAIN, TEST):
@@ -100,9 +104,7 @@ def test_restricted_unpickler_refuses_code(tmp_path, monkeypatch):
 
 @pytest.fixture
 def hdtf(tmp_path):
-    root = tmp_path / "hdtf"
-    (root / "metrical_tracker_dict").mkdir(parents=True)
-    (root / "wav").mkdir()
+    root = make_folders(tmp_path / "hdtf", "metrical_tracker_dict", "wav")
     rng = np.random.default_rng(2)
     for k in range(45):
         name = f"WDA_Speaker{k:02d}_000"
