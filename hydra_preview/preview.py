@@ -25,6 +25,7 @@ from .scene import Shot
 
 BACKENDS = ("auto", "vtk", "raster")
 CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
+FRAMES_PER_WORKER = 24       # a spawned worker costs ~1-2 s of imports: not worth it for a few frames
 PREFERRED_VARIANT_SET = "diffaceSample"  # the result layer's set of samples (difface_usd.stage.names)
 CONTACT_FRAMES = 12
 
@@ -161,9 +162,11 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str]]:
     return written
 
 
-def _worker_count(workers: int | None, n_jobs: int) -> int:
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(workers or cores, n_jobs))
+def _worker_count(workers: int | None, n_frames: int, n_jobs: int) -> int:
+    if workers is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        workers = min(cores, -(-n_frames // FRAMES_PER_WORKER))
+    return max(1, min(workers, n_jobs))
 
 
 def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple[str, int, str, str, str]]:
@@ -267,7 +270,7 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
                              (width, height), view, used, metadata))
 
     render_start = time.perf_counter()
-    results = _run_jobs(jobs, _worker_count(workers, len(jobs)), progress)
+    results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
     render_seconds = time.perf_counter() - render_start
     names = {job.variant: job.name for job in jobs}
     by_variant: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
