@@ -37,8 +37,14 @@ def open_dataset(path: str | Path, split: str = "all", **options) -> MotionDatas
     """Open the dataset at ``path`` (layout detected) restricted to ``split``."""
     layout = detect_layout(path)
     if layout == "corpus":
-        from difface_usd.datasets import corpus    # written with the corpus; imported only when used
-
+        # contract with the corpus loader: ``difface_usd.datasets.corpus.open_corpus(path, split, **options)``
+        try:
+            from difface_usd.datasets import corpus
+        except ModuleNotFoundError as exc:
+            if exc.name != "difface_usd.datasets.corpus":
+                raise
+            raise DatasetError(f"{path}: corpus datasets need difface_usd.datasets.corpus, "
+                               "which this build lacks") from None
         return corpus.open_corpus(path, split=split, **options)
     if layout == "vocaset":
         from difface_usd.datasets.vocaset import VocaSet
