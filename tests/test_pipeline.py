@@ -1,0 +1,220 @@
+"""process_stage end to end on real stages with a tiny model trained by our own training code."""
+import os
+
+import numpy as np
+import pytest
+from pxr import Gf, Sdf, Usd, UsdGeom
+
+import difface_usd.stage  # noqa: F401
+from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
+from difface_usd.pipeline import process_stage
+from helpers_usd import composed_points, digest_files, tiny_model, tiny_shot  # noqa: F401
+
+
+def _process(shot, model, **kw):
+    return process_stage(shot, model=str(model), **kw)
+
+
+@pytest.mark.parametrize("tcps,start,offset", [(24.0, 1001.0, 0.25), (30.0, 1.0, 0.0)])
+def test_result_lands_on_stage_frames_and_covers_audio(tmp_path, tiny_model, tcps, start, offset):
+    shot = tiny_shot(tmp_path, tcps=tcps, start=start, media_offset=offset, seconds=2.0)
+    before = digest_files(tmp_path)
+    summary = _process(shot, tiny_model)
+    assert digest_files(tmp_path) == {**before, "shot.difface.usdc": digest_files(tmp_path)["shot.difface.usdc"]}
+    n = round((2.0 - offset) * tcps)
+    result = Sdf.Layer.FindOrOpen(summary.output)
+    assert (result.timeCodesPerSecond, result.framesPerSecond) == (tcps, tcps)
+    assert (result.startTimeCode, result.endTimeCode) == (start, start + n - 1)
+
+    stage = Usd.Stage.Open(str(shot))
+    stage.GetRootLayer().subLayerPaths.insert(0, summary.output)      # in memory: sources stay untouched
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Shot/Head/Face"))
+    np.testing.assert_array_equal(mesh.GetPointsAttr().GetTimeSamples(), start + np.arange(n))
+    head = UsdGeom.Xformable(stage.GetPrimAtPath("/Shot/Head"))
+    assert [op.GetOpName() for op in head.GetOrderedXformOps()] == [
+        "xformOp:translate:diffacePivot", "xformOp:orient:difface", "!invert!xformOp:translate:diffacePivot"]
+    assert len(head.GetPrim().GetAttribute("xformOp:orient:difface").GetTimeSamples()) == n
+    # Bounds follow the animation: BBoxCache reads the per-frame extent, equal to the points' bounds.
+    for t in (start, start + n // 2, start + n - 1):
+        pts = np.asarray(mesh.GetPointsAttr().Get(t))
+        box = UsdGeom.BBoxCache(t, ["default"], useExtentsHint=False).ComputeUntransformedBound(mesh.GetPrim())
+        np.testing.assert_allclose(box.GetRange().GetMin(), pts.min(0), atol=1e-7)
+        np.testing.assert_allclose(box.GetRange().GetMax(), pts.max(0), atol=1e-7)
+    prov = dict(result.customLayerData["difface"])
+    for key in ("toolVersion", "modelHash", "seed", "sampler", "steps", "guidance", "audioHash", "requestHash"):
+        assert key in prov
+    assert summary.attach_hint and summary.attached_to is None
+
+
+def test_layer_offset_of_referenced_shot(tmp_path, tiny_model):
+    """The shot (audio and all) is referenced into a sequence at +1000 frames."""
+    tiny_shot(tmp_path / "shot", tcps=24, start=1, seconds=1.0)
+    seq = Usd.Stage.CreateNew(str(tmp_path / "seq.usda"))
+    seq.SetTimeCodesPerSecond(24)
+    seq.DefinePrim("/Shot").GetReferences().AddReference(
+        Sdf.Reference("./shot/shot.usda", layerOffset=Sdf.LayerOffset(1000)))
+    seq.Save()
+    summary = _process(tmp_path / "seq.usda", tiny_model, attach=True)
+    assert summary.frames["/Shot/Head/Face"]["start"] == 1001
+    times, _ = composed_points(tmp_path / "seq.usda")
+    np.testing.assert_array_equal(times, 1001 + np.arange(24))
+
+
+def test_rerun_is_noop_and_force_rewrites(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path)
+    first = _process(shot, tiny_model, attach=True)
+    after_first = digest_files(tmp_path)
+    again = _process(shot, tiny_model, attach=True)
+    assert first.written and not again.written and again.request_hash == first.request_hash
+    assert digest_files(tmp_path) == after_first
+    forced = _process(shot, tiny_model, force=True)
+    assert forced.written and digest_files(tmp_path) == after_first      # same seed: bit-identical bytes
+    changed = _process(shot, tiny_model, seed=5)
+    assert changed.written and changed.request_hash != first.request_hash
+
+
+def test_three_samples_give_three_differing_variants(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path)
+    summary = _process(shot, tiny_model, samples=3, attach=True)
+    stage = Usd.Stage.Open(str(shot))
+    vset = stage.GetPrimAtPath("/Shot/Head").GetVariantSet("diffaceSample")
+    assert vset.GetVariantNames() == ["sample0", "sample1", "sample2"] and vset.GetVariantSelection() == "sample0"
+    takes = []
+    for name in vset.GetVariantNames():
+        vset.SetVariantSelection(name)    # session-free: the in-memory root layer is never saved
+        attr = stage.GetPrimAtPath("/Shot/Head").GetAttribute("xformOp:orient:difface")
+        takes.append(np.array([list(Gf.Quatd(attr.Get(t)).GetImaginary()) for t in attr.GetTimeSamples()]))
+    assert summary.samples == 3
+    for i in range(3):
+        for j in range(i + 1, 3):
+            assert not np.array_equal(takes[i], takes[j])
+
+
+def _edit_layer(folder, name, shot_path, frame, ranges, offset):
+    """An edit layer keyframing the mouth at ``frame``: current pose shifted by ``offset`` m."""
+    stage = Usd.Stage.Open(str(shot_path))
+    current = np.asarray(stage.GetPrimAtPath("/Shot/Head/Face").GetAttribute("points").Get(frame))
+    key = (current + np.float32(offset)).astype(np.float32)
+    layer = Sdf.Layer.CreateNew(str(folder / f"{name}.usda"))
+    layer.timeCodesPerSecond = layer.framesPerSecond = stage.GetTimeCodesPerSecond()
+    face = Sdf.CreatePrimInLayer(layer, "/Shot/Head/Face")
+    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=[f"DiffaceEditAPI:{name}"]))
+    keys = Sdf.AttributeSpec(face, f"difface:edit:{name}:points", Sdf.ValueTypeNames.Point3fArray)
+    layer.SetTimeSample(keys.path, frame, key)
+    rng = Sdf.AttributeSpec(face, f"difface:edit:{name}:ranges", Sdf.ValueTypeNames.Float2Array,
+                            Sdf.VariabilityUniform)
+    rng.default = ranges
+    layer.Save()
+    root = Sdf.Layer.FindOrOpen(str(shot_path))
+    root.subLayerPaths.insert(0, f"./{name}.usda")
+    root.Save()
+    return key
+
+
+def test_keyframe_edits_in_edit_layers_compose(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path, tcps=24, start=1001, seconds=2.0)
+    _process(shot, tiny_model, attach=True)
+    _, base = composed_points(shot)
+
+    key = _edit_layer(tmp_path, "fix", shot, 1010, [(1005, 1015)], 0.01)
+    first = _process(shot, tiny_model, attach=True)
+    assert first.output.endswith("shot.difface.fix.usdc") and first.edits == ["/Shot/Head/Face:fix"]
+    times, edited = composed_points(shot)
+    k = 1010 - 1001
+    np.testing.assert_array_equal(edited[k], key)                      # the keyframe, met exactly
+    outside = (times < 1005) | (times > 1015)
+    np.testing.assert_array_equal(edited[outside], base[outside])      # the rest, bit-identical
+    assert not np.array_equal(edited[~outside], base[~outside])
+
+    key2 = _edit_layer(tmp_path, "fix2", shot, 1030, [(1025, 1035)], -0.01)
+    second = _process(shot, tiny_model, attach=True)
+    assert second.edits == ["/Shot/Head/Face:fix2"]                    # fix already applied below
+    times, chained = composed_points(shot)
+    np.testing.assert_array_equal(chained[1030 - 1001], key2)
+    np.testing.assert_array_equal(chained[k], key)                     # the first edit survives
+    outside2 = (times < 1025) | (times > 1035)
+    np.testing.assert_array_equal(chained[outside2], edited[outside2])
+    assert not _process(shot, tiny_model).written                      # and the chain reruns as a no-op
+
+
+def test_unconditional_without_audio(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path, audio=False, tcps=25, start=101, seconds=1.0)
+    summary = _process(shot, tiny_model, attach=True)
+    times, points = composed_points(shot)
+    np.testing.assert_array_equal(times, 101 + np.arange(25))
+    assert summary.frames["/Shot/Head/Face"]["count"] == 25 and np.all(np.isfinite(points))
+
+
+def test_same_seed_bit_identical(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path, tcps=48)
+    a = _process(shot, tiny_model, output=str(tmp_path / "a.usdc"))
+    b = _process(shot, tiny_model, output=str(tmp_path / "b.usdc"))
+    assert (tmp_path / "a.usdc").read_bytes() != b""
+    la, lb = Sdf.Layer.FindOrOpen(a.output), Sdf.Layer.FindOrOpen(b.output)
+    path = "/Shot/Head/Face.points"
+    for t in la.ListTimeSamplesForPath(path):
+        np.testing.assert_array_equal(np.asarray(la.QueryTimeSample(path, t)), np.asarray(lb.QueryTimeSample(path, t)))
+
+
+def _break_audio(folder):
+    os.unlink(folder / "line.wav")
+
+
+def _garbage_audio(folder):
+    (folder / "line.wav").write_bytes(b"RIFF\x00\x00garbage")
+
+
+def _wrong_type(folder):
+    layer = Sdf.Layer.FindOrOpen(str(folder / "shot.usda"))
+    cube = Sdf.PrimSpec(layer.GetPrimAtPath("/Shot"), "Box", Sdf.SpecifierDef, "Cube")
+    cube.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceFaceAPI"]))
+    layer.Save()
+
+
+def _keyframe_outside(folder):
+    layer = Sdf.Layer.FindOrOpen(str(folder / "shot.usda"))
+    face = layer.GetPrimAtPath("/Shot/Head/Face")
+    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceEditAPI:late"]))
+    keys = Sdf.AttributeSpec(face, "difface:edit:late:points", Sdf.ValueTypeNames.Point3fArray)
+    layer.SetTimeSample(keys.path, 5000, [(0, 0, 0)] * 40)
+    layer.Save()
+
+
+def _broken_stage(folder):
+    (folder / "shot.usda").write_text("#usda 1.0\ndef Xform \"Shot\" {\n  this is not usda\n")
+
+
+BAD_INPUTS = [
+    ("missing audio", _break_audio, AudioError, "line.wav"),
+    ("undecodable audio", _garbage_audio, AudioError, "line.wav"),
+    ("API on wrong prim type", _wrong_type, StageError, "/Shot/Box"),
+    ("keyframe outside shot", _keyframe_outside, EditError, "/Shot/Head/Face"),
+    ("stage fails to open", _broken_stage, StageError, "shot.usda"),
+]
+
+
+@pytest.mark.parametrize("label,breaker,error,names", BAD_INPUTS, ids=[b[0] for b in BAD_INPUTS])
+def test_bad_input_one_clear_error_nothing_written(tmp_path, tiny_model, label, breaker, error, names):
+    shot = tiny_shot(tmp_path)
+    breaker(tmp_path)
+    before = digest_files(tmp_path)
+    with pytest.raises(error, match=names):
+        _process(shot, tiny_model, attach=True)
+    assert digest_files(tmp_path) == before
+
+
+def test_topology_mismatch_names_prim(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path, n_vertices=30)
+    before = digest_files(tmp_path)
+    with pytest.raises(TopologyError, match="/Shot/Head/Face: mesh has 30 points"):
+        _process(shot, tiny_model)
+    assert digest_files(tmp_path) == before
+
+
+@pytest.mark.parametrize("output", ["nowhere/r.usdc", "head.usda", "line.wav"])
+def test_unwritable_or_published_output_refused(tmp_path, tiny_model, output):
+    shot = tiny_shot(tmp_path)
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match=os.path.basename(output)):
+        _process(shot, tiny_model, output=str(tmp_path / output))
+    assert digest_files(tmp_path) == before
