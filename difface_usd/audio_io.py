@@ -29,6 +29,8 @@ def check_audio(samples: np.ndarray, sample_rate: int, source: str = "<audio arr
                 *, min_duration: float = MIN_DURATION_S, silence_dbfs: float = SILENCE_DBFS) -> np.ndarray:
     """Validate decoded audio and return it as float32 mono; ``source`` names it in errors."""
     x = np.asarray(samples)
+    if np.issubdtype(x.dtype, np.integer):       # PCM integers: scale to [-1, 1) like soundfile does
+        x = x / float(-np.iinfo(x.dtype).min)
     if x.ndim == 2:
         x = x.mean(axis=1)
     if x.ndim != 1:

@@ -70,6 +70,8 @@ def test_check_audio_arrays():
         check_audio(np.full(16000, np.nan, np.float32), 16000, "my clip")
     with pytest.raises(AudioError, match="sample rate"):
         check_audio(tone(16000), 0)
+    pcm = (tone(16000) * 32768).astype(np.int16)
+    np.testing.assert_allclose(check_audio(pcm, 16000), tone(16000), atol=1 / 32768)
     assert rms_dbfs(np.ones(10)) == pytest.approx(0.0)
     assert rms_dbfs(np.zeros(10)) == float("-inf")
 
@@ -94,3 +96,14 @@ def test_hash_and_frame_count():
     assert audio_sha256(x, 16000) != audio_sha256(y, 16000)
     assert n_model_frames(16000 * 3 + 100, 16000, 30) == 90
     assert n_model_frames(int(16000 * 1.0167), 16000, 30) == 31
+
+
+def test_audio_side_imports_neither_torch_nor_pxr():
+    import subprocess
+    import sys
+
+    code = ("import difface_usd.audio_io, difface_usd.metrics, difface_usd.datasets, difface_usd.evaluation, "
+            "difface_usd.datasets.vocaset, difface_usd.datasets.hdtf, sys; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'pxr')))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    assert out.strip() == "[]"

@@ -63,8 +63,8 @@ def read_ctranslate2_model(path: str | Path, prefix: str = "encoder/") -> dict[s
             dims = take("I" * rank) if rank else ()
             dtype_code, n_bytes = take("B") + take("I")
             if var.startswith(prefix):
-                raw = np.frombuffer(data, _CT2_DTYPES[dtype_code], count=n_bytes // np.dtype(_CT2_DTYPES[dtype_code]).itemsize,
-                                    offset=pos)
+                dtype = np.dtype(_CT2_DTYPES[dtype_code])
+                raw = np.frombuffer(data, dtype, count=n_bytes // dtype.itemsize, offset=pos)
                 out[var[len(prefix):]] = raw.reshape(dims).astype(np.float32)
             pos += n_bytes
     except (struct.error, KeyError, ValueError, UnicodeDecodeError) as exc:
