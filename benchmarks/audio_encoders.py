@@ -39,6 +39,31 @@ def parity(samples: np.ndarray, sr: int) -> str:
             f"max |feature| {np.abs(ref).max():.2f}, correlation {np.corrcoef(ours.ravel(), ref.ravel())[0, 1]:.9f}")
 
 
+def bf16_probe(samples: np.ndarray, sr: int) -> str:
+    """Would bfloat16 autocast (AMX) be worth offering? Speed and agreement on four 30 s windows."""
+    from difface_usd.audio_io import resample
+    from difface_usd.engine.audio.features import whisper_log_mel
+    from difface_usd.engine.audio.whisper import WhisperTinyEnEncoder
+
+    x16 = resample(np.tile(samples, int(np.ceil(120 * sr / len(samples))))[: 120 * sr], sr, 16000)
+    mel = torch.from_numpy(whisper_log_mel(x16))
+    batch = torch.stack([mel[:, i * 3000:(i + 1) * 3000] for i in range(4)])
+    net = WhisperTinyEnEncoder().network
+    timings = {}
+    with torch.inference_mode():
+        for name, ctx in (("float32", torch.autocast("cpu", enabled=False)),
+                          ("bfloat16", torch.autocast("cpu", dtype=torch.bfloat16))):
+            with ctx:
+                net(batch[:1])                                          # warm-up
+                start = time.perf_counter()
+                out = net(batch).float()
+                timings[name] = (time.perf_counter() - start, out)
+    (t32, ref), (t16, low) = timings["float32"], timings["bfloat16"]
+    return (f"bf16 autocast on 4 x 30 s windows: {t16:.2f} s vs float32 {t32:.2f} s ({t32 / t16:.1f}x), "
+            f"max |diff| {(low - ref).abs().max():.2f}, correlation "
+            f"{np.corrcoef(low.numpy().ravel(), ref.numpy().ravel())[0, 1]:.6f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--wav", help="speech to use (tiled to each length); default: synthetic")
@@ -46,6 +71,7 @@ def main() -> None:
     ap.add_argument("--encoders", default="logmel,whisper-tiny.en")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--fps", type=float, default=30.0)
+    ap.add_argument("--bf16", action="store_true", help="also probe bfloat16 autocast for Whisper")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -58,6 +84,8 @@ def main() -> None:
         sr = 16000
         base = babble(sr, 30.0)
     print(parity(base, sr))
+    if args.bf16:
+        print(bf16_probe(base, sr))
     print(f"threads={torch.get_num_threads()} input={'synthetic' if not args.wav else args.wav} sr={sr}")
     print(f"{'encoder':18s} {'audio s':>8s} {'compute s':>10s} {'s per s':>8s} {'peak RSS MiB':>13s}")
     for name in args.encoders.split(","):

@@ -183,5 +183,9 @@ class WhisperTinyEnEncoder:
         return resample_to_frames(features, FEATURE_RATE, len(samples) / sample_rate, n_frames)
 
     def config(self) -> dict:
-        # the weights path is a machine detail, not a setting: checkpoints stay portable
-        return {"window_s": self.window_s, "hop_s": self.hop_s}
+        # the packaged weights are named by nothing (checkpoints stay portable across machines);
+        # other weights are named by their path, which also keeps their cache entries apart
+        cfg = {"window_s": self.window_s, "hop_s": self.hop_s}
+        if self.model_path:
+            cfg["model_path"] = self.model_path
+        return cfg
