@@ -45,7 +45,8 @@ class RenderReport:
     contact_sheets: list[str] = field(default_factory=list)
     movies: list[str] = field(default_factory=list)
     seconds: float = 0.0               # wall time of the whole call
-    fps: float = 0.0                   # frames written (all variants) per second of render time
+    fps: float = 0.0                   # frames written (all variants) per second, first frame started
+                                       # to last written, over all workers (start-up not included)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -133,8 +134,9 @@ def _make_renderer(backend: str, width: int, height: int):
 _WORKER_STATE: dict = {}  # per process: opened shots by selection, and the one renderer
 
 
-def _render_job(job: _Job) -> list[tuple[str, int, str, str, str]]:
-    """Render a chunk of frames; returns (variant, frame, exr path, proxy path, renderer) per frame."""
+def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]:
+    """Render a chunk of frames; returns (variant, frame, exr path, proxy path, renderer, wall-clock
+    start, end) per frame."""
     shots = _WORKER_STATE.setdefault("shots", {})
     key = (job.stage_path, job.selection)
     if key not in shots:
@@ -150,6 +152,7 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str]]:
     out_dir = Path(job.out_dir)
     written = []
     for frame in job.frames:
+        began = time.time()  # wall clock: comparable across the worker processes
         image = renderer.render(shot.meshes(frame), job.camera)
         metadata = dict(job.metadata)
         metadata.update(frame=int(frame), timeCode=float(frame), renderer=renderer.describe())
@@ -158,7 +161,7 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str]]:
         label = f"{job.variant}  {frame:04d}" if job.variant else f"{frame:04d}"
         proxy = frame_path(out_dir, job.name, frame, "jpg")
         write_image(proxy, display_image(image.rgba[..., :3], label))
-        written.append((job.variant, frame, str(exr), str(proxy), renderer.describe()))
+        written.append((job.variant, frame, str(exr), str(proxy), renderer.describe(), began, time.time()))
     return written
 
 
@@ -169,7 +172,7 @@ def _worker_count(workers: int | None, n_frames: int, n_jobs: int) -> int:
     return max(1, min(workers, n_jobs))
 
 
-def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple[str, int, str, str, str]]:
+def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
     total = sum(len(j.frames) for j in jobs)
     done, results = 0, []
     if workers == 1:
@@ -269,12 +272,12 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
             jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
                              (width, height), view, used, metadata))
 
-    render_start = time.perf_counter()
     results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
-    render_seconds = time.perf_counter() - render_start
+    # Throughput from the first frame started to the last one written (worker start-up excluded).
+    render_seconds = max(r[6] for r in results) - min(r[5] for r in results)
     names = {job.variant: job.name for job in jobs}
     by_variant: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
-    for label, frame, exr, proxy, _ in results:
+    for label, frame, exr, proxy, *_ in results:
         by_variant[label][frame] = (exr, proxy)
 
     report = RenderReport(stage_file, used, results[0][4], fallback, frame_list, (width, height), view.name,

@@ -44,12 +44,12 @@ def sample_head() -> Head:
     colors[lips] = LIPS
     for name, color in (("teeth_upper", TEETH), ("teeth_lower", TEETH), ("tongue", TONGUE)):
         colors[regions.get(name, [])] = color
-    for name in ("eye_left", "eye_right"):   # white eyeballs, the front-most quarter dark (iris)
+    for name in ("eye_left", "eye_right"):   # white eyeballs with a dark cap in front (iris)
         eye = regions.get(name, np.zeros(0, np.int64))
         if len(eye):
             z = points[eye, 2]
             colors[eye] = SCLERA
-            colors[eye[z > z.max() - 0.25 * (z.max() - z.min())]] = EYES
+            colors[eye[z > z.max() - 0.06 * (z.max() - z.min())]] = EYES
     mouth = points[lips].mean(0) if len(lips) else points.mean(0)
     return Head(points, np.asarray(asset.faces, np.int32), np.asarray(asset.blendshapes["jawOpen"], np.float32),
                 colors, mouth)
