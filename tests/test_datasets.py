@@ -95,11 +95,14 @@ def test_restricted_unpickler_refuses_code(tmp_path, monkeypatch):
     with pytest.raises(DatasetError, match=r"broken\.pkl: cannot read pickle"):
         load_pickle(broken)
     ok = tmp_path / "ok.pkl"
-    payload = {"x": np.arange(6, dtype=np.float32).reshape(2, 3), "n": np.float64(2.5), "names": ["a", (1, 2)]}
-    ok.write_bytes(pickle.dumps(payload, protocol=5))
-    back = load_pickle(ok)
-    np.testing.assert_array_equal(back["x"], payload["x"])
-    assert back["n"] == 2.5 and back["names"] == ["a", (1, 2)]
+    payload = {"x": np.arange(6, dtype=np.float32).reshape(2, 3), "n": np.float64(2.5), "names": ["a", (1, 2)],
+               "tags": {"a", "b"}, "raw": b"\x00\x01"}
+    for protocol in range(pickle.HIGHEST_PROTOCOL + 1):
+        ok.write_bytes(pickle.dumps(payload, protocol=protocol))
+        back = load_pickle(ok)
+        np.testing.assert_array_equal(back["x"], payload["x"])
+        assert back["n"] == 2.5 and back["names"] == ["a", (1, 2)] and back["tags"] == {"a", "b"}
+        assert back["raw"] == b"\x00\x01"
 
 
 @pytest.fixture

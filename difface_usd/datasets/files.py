@@ -23,6 +23,8 @@ _ALLOWED = {
     ("collections", "OrderedDict"): OrderedDict,
     ("_codecs", "encode"): codecs.encode,   # protocol-2 pickles from Python 3 store bytes this way
 }
+for _builtin in (set, frozenset, bytearray, complex):      # containers/values without their own opcode
+    _ALLOWED[("builtins", _builtin.__name__)] = _builtin
 for _mod in ("numpy.core", "numpy._core"):
     _ALLOWED[(f"{_mod}.multiarray", "_reconstruct")] = _np_core.multiarray._reconstruct
     _ALLOWED[(f"{_mod}.multiarray", "scalar")] = _np_core.multiarray.scalar
@@ -39,6 +41,8 @@ class _RestrictedUnpickler(pickle.Unpickler):
         self.source = source
 
     def find_class(self, module: str, name: str):
+        if module == "__builtin__":                         # Python 2 name, also used by protocols 0-2
+            module = "builtins"
         try:
             return _ALLOWED[(module, name)]
         except KeyError:
