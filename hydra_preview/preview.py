@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from difface_usd.errors import DifaceError, OutputError, StageError
+from difface_usd.stage.names import VARIANT_SET as SAMPLES_VARIANT_SET  # the result layer's samples
 
 from .camera import ViewCamera
 from .exr import frame_path, write_exr
@@ -26,7 +27,6 @@ from .scene import Shot
 BACKENDS = ("auto", "vtk", "raster")
 CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
 FRAMES_PER_WORKER = 24       # a spawned worker costs ~1-2 s of imports: not worth it for a few frames
-PREFERRED_VARIANT_SET = "diffaceSample"  # the result layer's set of samples (difface_usd.stage.names)
 CONTACT_FRAMES = 12
 
 
@@ -92,7 +92,7 @@ def variant_selections(shot: Shot, variants: str) -> list[tuple[tuple, str]]:
         return [((), "")]
     sets = shot.variant_sets()
     if variants == "all":
-        preferred = [s for s in sets if s[1] == PREFERRED_VARIANT_SET]
+        preferred = [s for s in sets if s[1] == SAMPLES_VARIANT_SET]
         chosen = preferred or sets
         if len(chosen) != 1:
             listing = ", ".join(f"{p}{{{n}}}" for p, n, _ in chosen) or "none"

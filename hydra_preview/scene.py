@@ -12,9 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from pxr import Gf, Sdf, Usd, UsdGeom
 
+# First, before any stage is opened: registers the difface schema plugin, which fails silently
+# once the schema registry has been used in the process (see difface_usd.stage).
+import difface_usd.stage  # noqa: F401
 from difface_usd.errors import StageError
+from pxr import Gf, Sdf, Usd, UsdGeom
 
 from .camera import ViewCamera, fitted_fov_y, frame_bounds
 
