@@ -52,7 +52,7 @@ def agreement(stage: Path, size: int) -> None:
     import numpy as np
 
     from hydra_preview.raster import RasterRenderer
-    from hydra_preview.scene import Shot
+    from hydra_preview.scene import Shot, auto_camera
     from hydra_preview.vtk_backend import VtkRenderer, vtk_probe
 
     if vtk_probe() != "ok":
@@ -60,7 +60,7 @@ def agreement(stage: Path, size: int) -> None:
         return
     shot = Shot(stage)
     frames = list(range(shot.frame_range()[0], shot.frame_range()[1] + 1))
-    camera = shot.camera(None, frames, 1.0)
+    camera = auto_camera([shot], frames, 1.0)
     frame = frames[len(frames) // 4]
     meshes = shot.meshes(frame)
     a = RasterRenderer(size, size).render(meshes, camera)

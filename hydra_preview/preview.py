@@ -22,7 +22,7 @@ from difface_usd.stage.names import VARIANT_SET as SAMPLES_VARIANT_SET  # the re
 from .camera import ViewCamera
 from .exr import frame_path, write_exr
 from .review import contact_sheet, display_image, encode_movie, pick_evenly, write_image
-from .scene import Shot
+from .scene import Shot, auto_camera
 
 BACKENDS = ("auto", "vtk", "raster")
 CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
@@ -62,7 +62,8 @@ class _Job:
     frames: tuple[int, ...]
     out_dir: str
     resolution: tuple[int, int]
-    camera: ViewCamera
+    camera: ViewCamera                 # the automatic framing, or the USD camera at the first frame
+    camera_path: str | None            # a USD camera is re-read at every frame (it may be animated)
     backend: str
     metadata: tuple                    # ((key, value), ...) shared by every frame
 
@@ -153,7 +154,9 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]
     written = []
     for frame in job.frames:
         began = time.time()  # wall clock: comparable across the worker processes
-        image = renderer.render(shot.meshes(frame), job.camera)
+        view = shot.usd_camera(job.camera_path, frame, job.resolution[0] / job.resolution[1]) \
+            if job.camera_path else job.camera
+        image = renderer.render(shot.meshes(frame), view)
         metadata = dict(job.metadata)
         metadata.update(frame=int(frame), timeCode=float(frame), renderer=renderer.describe())
         exr = frame_path(out_dir, job.name, frame, "exr")
@@ -247,18 +250,12 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     if not os.access(out, os.W_OK):
         raise OutputError(f"{out}: output folder is not writable")
 
-    # One camera for the whole shot and every variant, so frames and samples line up.
+    # One automatic framing for the whole shot and every variant, so frames and samples line up.
     shots = {sel: (shot if not sel else Shot(stage_path, dict(sel))) for sel, _ in selections}
     if camera:
-        view = shot.camera(camera, frame_list, width / height)
+        view = shot.usd_camera(camera, frame_list[0], width / height)   # checks the prim up front
     else:
-        boxes = [s.bounds(frame_list) for s in shots.values()]
-        lo = np.min([b[0] for b in boxes], axis=0)
-        hi = np.max([b[1] for b in boxes], axis=0)
-        from pxr import UsdGeom
-
-        from .camera import frame_bounds
-        view = frame_bounds(lo, hi, width / height, up_axis=UsdGeom.GetStageUpAxis(shot.stage))
+        view = auto_camera(list(shots.values()), frame_list, width / height)
 
     stem = Path(stage_path).stem
     jobs = []
@@ -270,7 +267,7 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
         name = f"{stem}_{label}" if label else stem
         for i in range(0, len(frame_list), CHUNK):
             jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
-                             (width, height), view, used, metadata))
+                             (width, height), view, camera or None, used, metadata))
 
     results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
     # Throughput from the first frame started to the last one written (worker start-up excluded).

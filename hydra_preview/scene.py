@@ -174,14 +174,6 @@ class Shot:
         return lo, hi
 
     # --- camera -----------------------------------------------------------------------------
-    def camera(self, camera_path: str | None, frames, aspect: float) -> ViewCamera:
-        """The USD camera at `camera_path` (at the first frame), else the automatic framing of
-        everything drawn over `frames`, fixed for the whole shot."""
-        if camera_path:
-            return self.usd_camera(camera_path, frames[0], aspect)
-        lo, hi = self.bounds(frames)
-        return frame_bounds(lo, hi, aspect, up_axis=UsdGeom.GetStageUpAxis(self.stage))
-
     def usd_camera(self, camera_path: str, frame: float, aspect: float) -> ViewCamera:
         prim = self.stage.GetPrimAtPath(camera_path) if Sdf.Path.IsValidPathString(camera_path) else None
         if not prim or not prim.IsA(UsdGeom.Camera):
@@ -231,3 +223,12 @@ class Shot:
             if data:
                 records.append({"layer": layer.realPath or layer.identifier, "customLayerData": data})
         return json.dumps(records, sort_keys=True, default=str)
+
+
+def auto_camera(shots: list[Shot], frames, aspect: float) -> ViewCamera:
+    """The automatic framing of everything drawn over `frames` in all `shots` (the variants of
+    one stage), fixed for the whole shot so frames and samples line up."""
+    boxes = [shot.bounds(frames) for shot in shots]
+    lo = np.min([b[0] for b in boxes], axis=0)
+    hi = np.max([b[1] for b in boxes], axis=0)
+    return frame_bounds(lo, hi, aspect, up_axis=UsdGeom.GetStageUpAxis(shots[0].stage))

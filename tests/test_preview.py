@@ -16,7 +16,7 @@ from hydra_preview import render
 from hydra_preview.exr import read_exr
 from hydra_preview.review import probe_movie
 from hydra_preview.sample_stage import build_sample_stage
-from hydra_preview.scene import Shot, fan_triangulate
+from hydra_preview.scene import Shot, auto_camera, fan_triangulate
 
 RES = (128, 128)
 JAW = [0.0, 1.0, 0.0, 1.0, 0.5, 0.0]   # frames 1..6: closed, open, closed, ...
@@ -55,7 +55,7 @@ def shot(tmp_path_factory):
 
 
 def _pixel_of(point, shot_path, frames):
-    cam = Shot(shot_path).camera(None, frames, RES[0] / RES[1])
+    cam = auto_camera([Shot(shot_path)], frames, RES[0] / RES[1])
     xy, depth = cam.to_pixels(cam.to_view(np.asarray(point, np.float64)[None]), *RES)
     return int(xy[0, 1]), int(xy[0, 0]), float(depth[0])
 
@@ -141,25 +141,31 @@ def test_backends_match_within_tolerance(shot, tmp_path):
     assert (np.abs(a["Z"][both] - b["Z"][both]) > 1e-3).mean() < 0.001
 
 
-def test_usd_camera_depth_is_the_known_distance(tmp_path):
+def test_animated_usd_camera_depth_is_the_known_distance(tmp_path):
     stage_path = tmp_path / "card.usda"
     stage = Usd.Stage.CreateNew(str(stage_path))
+    stage.SetStartTimeCode(1)
+    stage.SetEndTimeCode(2)
     card = UsdGeom.Mesh.Define(stage, "/Card")
     card.CreatePointsAttr([(-1, -1, 0), (1, -1, 0), (1, 1, 0), (-1, 1, 0)])
     card.CreateFaceVertexCountsAttr([4])
     card.CreateFaceVertexIndicesAttr([0, 1, 2, 3])
     cam = UsdGeom.Camera.Define(stage, "/Cam")
-    cam.AddTranslateOp().Set(Gf.Vec3d(0.1, 0.0, 2.5))
+    move = cam.AddTranslateOp()
+    move.Set(Gf.Vec3d(0.1, 0.0, 2.5), 1)
+    move.Set(Gf.Vec3d(0.1, 0.0, 3.0), 2)       # the camera dollies out: read at every frame
     cam.CreateFocalLengthAttr(50.0)
     cam.CreateClippingRangeAttr(Gf.Vec2f(0.1, 100.0))
     stage.GetRootLayer().Save()
     for backend in ("raster", "vtk"):
         report = render(stage_path, tmp_path / backend, resolution=(64, 48), camera="/Cam", backend=backend,
                         workers=1)
-        channels, header = read_exr(report.exrs[0])
-        assert header["camera"] == "/Cam" and Path(report.exrs[0]).name == "card.0000.exr"
-        assert abs(channels["Z"][24, 32] - 2.5) < 1e-3
-        assert channels["A"].min() == 1   # the 2 m card fills a 50 mm lens' view at 2.5 m
+        assert [Path(p).name for p in report.exrs] == ["card.0001.exr", "card.0002.exr"]
+        for exr, distance in zip(report.exrs, (2.5, 3.0)):
+            channels, header = read_exr(exr)
+            assert header["camera"] == "/Cam"
+            assert abs(channels["Z"][24, 32] - distance) < 1e-3
+            assert channels["A"].min() == 1   # the 2 m card fills a 50 mm lens' view at 3 m
 
 
 def test_movie_has_every_frame_and_the_dialogue(shot, tmp_path):
