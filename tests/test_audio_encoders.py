@@ -119,6 +119,13 @@ def test_whisper_long_audio_windows_without_seam(whisper):
     with torch.inference_mode():
         first = whisper.network(mel[None, :, :3000])[0]
     torch.testing.assert_close(full[:1250], first[:1250], atol=1e-5, rtol=0)  # before the first fade
+    odd = x[: int(61.37 * sr)]                       # odd number of mel frames: the last window must stay on grid
+    tail = whisper.features_50hz(odd, sr)
+    mel_odd = torch.from_numpy(whisper_log_mel(odd, pad_to=6138 * 160))
+    assert tail.shape[0] == 3069
+    with torch.inference_mode():
+        last = whisper.network(mel_odd[None, :, 6138 - 3000:])[0]   # even start: mel 3138 = feature 1569
+    torch.testing.assert_close(tail[-300:], last[-300:], atol=1e-5, rtol=0)   # after the last overlap
     steps = full.diff(dim=0).norm(dim=1)
     inside, seam = steps[100:1200].max(), steps[1250:1500].max()
     assert seam <= inside * 1.05                      # the cross-fade adds no jump beyond normal motion

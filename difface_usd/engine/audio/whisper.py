@@ -163,9 +163,11 @@ class WhisperTinyEnEncoder:
     def features_50hz(self, samples: np.ndarray, sample_rate: int) -> torch.Tensor:
         """Whisper features ``[ceil(duration * 50), 384]`` of the whole clip, windowed and cross-faded."""
         x16 = resample(samples, sample_rate, WHISPER_SR)
-        window = int(round(self.window_s * WHISPER_SR))
-        mel = torch.from_numpy(whisper_log_mel(x16, pad_to=window))          # [80, T] at 100 Hz
-        win_mel, hop_mel = window // WHISPER_HOP, int(round(self.hop_s * WHISPER_SR)) // WHISPER_HOP
+        # window, hop and clip length in even numbers of mel frames, so that every window's stride-2
+        # conv lands on the clip's 50 Hz grid (an odd start would shift that window by 10 ms)
+        win_mel, hop_mel = 2 * round(self.window_s * FEATURE_RATE), 2 * round(self.hop_s * FEATURE_RATE)
+        pad_to = max(win_mel, 2 * math.ceil(len(x16) / (2 * WHISPER_HOP))) * WHISPER_HOP
+        mel = torch.from_numpy(whisper_log_mel(x16, pad_to=pad_to))          # [80, T] at 100 Hz, T even
         starts = plan_windows(mel.shape[1], win_mel, hop_mel)
         net = self.network
         chunks = []
