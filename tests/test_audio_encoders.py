@@ -73,6 +73,20 @@ def test_encode_clip_memory_and_disk_cache(tmp_path):
     clear_memory_cache()
     assert torch.equal(encode_clip(enc, x, 16000, 45, cache_dir=tmp_path), a)
     assert encode_clip(enc, x, 16000, 44, cache_dir=tmp_path).shape == (44, 80)   # n_frames is in the key
+    import difface_usd.engine.audio as audio_pkg
+
+    clear_memory_cache()
+    budget = audio_pkg.MEMORY_CACHE_BYTES
+    try:
+        audio_pkg.MEMORY_CACHE_BYTES = 2 * a.nbytes            # room for two clips of this size
+        first = encode_clip(enc, x, 16000, 45)
+        encode_clip(enc, x * 0.5, 16000, 45)
+        assert encode_clip(enc, x, 16000, 45) is first          # still cached, now most recent
+        encode_clip(enc, x * 0.25, 16000, 45)                    # evicts the x * 0.5 entry, not x
+        assert encode_clip(enc, x, 16000, 45) is first
+        assert len(audio_pkg._memory) == 2
+    finally:
+        audio_pkg.MEMORY_CACHE_BYTES = budget
     clear_memory_cache()
     unwritable = tmp_path / "file-not-dir"
     unwritable.write_text("x")

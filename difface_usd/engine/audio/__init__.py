@@ -1,7 +1,7 @@
 """Pluggable, frozen audio encoders, run once per clip and cached — never inside the sampling loop.
 
 ``get_encoder(name, **cfg)`` builds one from the registry (each encoder module is imported only
-when asked for); ``encode_clip`` runs it through an in-memory LRU and, when ``$DIFFACE_CACHE`` is
+when asked for); ``encode_clip`` runs it through an in-memory LRU (512 MiB) and, when ``$DIFFACE_CACHE`` is
 set, an on-disk safetensors cache keyed by encoder config, audio hash and frame count.
 """
 from __future__ import annotations
@@ -30,7 +30,8 @@ _REGISTRY: dict[str, str] = {
     "logmel": "difface_usd.engine.audio.logmel:LogMelEncoder",
 }
 
-MEMORY_CACHE_SIZE = 64
+# bounded by bytes, not entries: one 10-minute Whisper clip is 18000 x 384 floats (27 MB)
+MEMORY_CACHE_BYTES = 512 * 2**20
 _memory: OrderedDict[str, torch.Tensor] = OrderedDict()
 _lock = threading.Lock()
 
@@ -83,7 +84,7 @@ def encode_clip(encoder: AudioEncoder, samples: np.ndarray, sample_rate: int, n_
             _write_disk(path, features, encoder)
     with _lock:
         _memory[key] = features
-        while len(_memory) > MEMORY_CACHE_SIZE:
+        while len(_memory) > 1 and sum(t.nbytes for t in _memory.values()) > MEMORY_CACHE_BYTES:
             _memory.popitem(last=False)
     return features
 
