@@ -124,21 +124,25 @@ def read_head(prim: Usd.Prim) -> HeadInput:
                      [str(op) for op in order if str(op) not in names.RESULT_OPS])
 
 
-def check_api_prim_types(stage: Usd.Stage) -> tuple[list[Usd.Prim], list[Usd.Prim]]:
-    """The prims carrying our APIs, after checking each sits on a prim type it can drive."""
-    faces, heads = [], []
+def _wrong_type(prim: Usd.Prim, api: str, needs: str) -> str:
+    return f"{prim.GetPath()}: {api} is applied to a {prim.GetTypeName() or 'typeless prim'}; it needs {needs}"
+
+
+def api_prims(stage: Usd.Stage) -> tuple[list[Usd.Prim], list[Usd.Prim], list[str]]:
+    """(face meshes, head xformables, problems): prims with our APIs, wrong prim types reported."""
+    faces, heads, problems = [], [], []
     for prim in stage.Traverse():
         if prim.HasAPI(names.FACE_API):
-            if not prim.IsA(UsdGeom.Mesh):
-                raise StageError(f"{prim.GetPath()}: {names.FACE_API} is applied to a "
-                                 f"{prim.GetTypeName() or 'typeless prim'}; it needs a Mesh")
-            faces.append(prim)
+            if prim.IsA(UsdGeom.Mesh):
+                faces.append(prim)
+            else:
+                problems.append(_wrong_type(prim, names.FACE_API, "a Mesh"))
         if prim.HasAPI(names.HEAD_API):
-            if not prim.IsA(UsdGeom.Xformable):
-                raise StageError(f"{prim.GetPath()}: {names.HEAD_API} is applied to a "
-                                 f"{prim.GetTypeName() or 'typeless prim'}; it needs an Xformable")
-            heads.append(prim)
-    return faces, heads
+            if prim.IsA(UsdGeom.Xformable):
+                heads.append(prim)
+            else:
+                problems.append(_wrong_type(prim, names.HEAD_API, "an Xformable"))
+    return faces, heads, problems
 
 
 def _paired_head(face: Usd.Prim, heads: list[Usd.Prim]) -> Usd.Prim | None:
@@ -149,6 +153,13 @@ def _paired_head(face: Usd.Prim, heads: list[Usd.Prim]) -> Usd.Prim | None:
             return head_paths[parent]
         parent = parent.GetParentPath()
     return None
+
+
+def target_prims(faces: list[Usd.Prim], heads: list[Usd.Prim]) -> list[tuple[Usd.Prim | None, Usd.Prim | None]]:
+    """(face, head) per target: each face with the head above it, then the heads left alone."""
+    pairs = [(f, _paired_head(f, heads)) for f in faces]
+    paired = {h.GetPath() for _, h in pairs if h is not None}
+    return pairs + [(None, h) for h in heads if h.GetPath() not in paired]
 
 
 def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
@@ -177,10 +188,10 @@ def read_target(stage: Usd.Stage, driver: Usd.Prim, face: Usd.Prim | None, head:
 
 def find_targets(stage: Usd.Stage, only: list[str] | None = None, **overrides) -> list[Target]:
     """Every target on ``stage`` (or those containing a prim of ``only``), settings overridden."""
-    faces, heads = check_api_prim_types(stage)
-    pairs = [(f, _paired_head(f, heads)) for f in faces]
-    paired = {h.GetPath() for _, h in pairs if h is not None}
-    pairs += [(None, h) for h in heads if h.GetPath() not in paired]
+    faces, heads, problems = api_prims(stage)
+    if problems:
+        raise StageError(problems[0])
+    pairs = target_prims(faces, heads)
     if only:
         wanted = set()
         for path in only:

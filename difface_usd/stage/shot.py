@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdMedia, Vt
 
+from difface_usd.errors import StageError
 from difface_usd.stage import names
 from difface_usd.stage.layers import atomic_export, relative_asset_path
 
@@ -20,7 +21,6 @@ ASSET_ROOT = "/Head"
 SHOT_ROOT = "/Shot"
 AUDIO_PATH = "/Shot/Audio"
 HEAD_PATH = "/Shot/Head"
-FACE_PATH = "/Shot/Head/Face"
 
 
 def _new_stage(path: Path) -> Usd.Stage:
@@ -50,21 +50,38 @@ def write_head_asset(path: str | os.PathLike, points: np.ndarray, faces: np.ndar
     return path
 
 
+def face_in_asset(head_asset: str | os.PathLike) -> Sdf.Path:
+    """Where the asset's DiffaceFaceAPI mesh lands in a shot that references it at ``/Shot/Head``."""
+    from difface_usd.stage.stage_io import open_stage
+
+    asset = open_stage(head_asset)
+    root = asset.GetDefaultPrim()
+    if not root:
+        raise StageError(f"{head_asset}: has no defaultPrim to reference")
+    for prim in Usd.PrimRange(root):
+        if prim.HasAPI(names.FACE_API):
+            return prim.GetPath().ReplacePrefix(root.GetPath(), Sdf.Path(HEAD_PATH))
+    raise StageError(f"{head_asset}: no prim under {root.GetPath()} has {names.FACE_API}")
+
+
 def write_shot(shot_path: str | os.PathLike, head_asset: str | os.PathLike, *, audio: str | None,
                tcps: float = 24.0, start: float = 1.0, media_offset: float = 0.0, duration: float = 1.0,
                samples: int = 1, seed: int = 0) -> Path:
     """A shot referencing ``head_asset`` at ``/Shot/Head``, with ``audio`` playing from ``start``.
 
+    The asset's defaultPrim is referenced; its DiffaceFaceAPI mesh gets the audio and settings.
+
     ``duration`` (seconds) sets the stage's end time code (the processor itself follows the audio).
     """
     shot_path = Path(shot_path).absolute()
+    face_path = face_in_asset(head_asset)
     stage = _new_stage(shot_path)
     stage.SetTimeCodesPerSecond(tcps)
     stage.SetFramesPerSecond(tcps)
     stage.SetStartTimeCode(start)
     stage.SetEndTimeCode(start + max(1, int(round(duration * tcps))) - 1)
     stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, SHOT_ROOT).GetPrim())
-    face = stage.OverridePrim(FACE_PATH)
+    face = stage.OverridePrim(face_path)
     stage.GetPrimAtPath(HEAD_PATH).SetSpecifier(Sdf.SpecifierDef)
     face.CreateAttribute(names.SAMPLES, Sdf.ValueTypeNames.Int, variability=Sdf.VariabilityUniform).Set(samples)
     face.CreateAttribute(names.SEED, Sdf.ValueTypeNames.Int, variability=Sdf.VariabilityUniform).Set(seed)

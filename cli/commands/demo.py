@@ -1,0 +1,70 @@
+"""``difface demo --out DIR``: the bundled line, three takes, a preview render, and where it all is."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import click
+
+from difface_cli.commands.process import step_progress
+from difface_cli.commands.synth import synth_shot
+
+DEMO_SAMPLES = 3
+
+
+def demo_audio() -> Path:
+    import difface_usd
+
+    return Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
+
+
+def _render(shot: Path, out: Path, quiet: bool) -> dict | None:
+    """Render with hydra_preview when it is installed; None otherwise."""
+    try:
+        from hydra_preview import render
+    except ImportError:
+        return None
+    with step_progress(not quiet) as progress:
+        report = render(str(shot), str(out), variants="all", movie=True,
+                        progress=(lambda done, total: progress("preview", done, total)) if progress else None)
+    return {"backend": report.backend, "frames": len(report.frames), "exrs": len(report.exrs),
+            "proxies": report.proxies[:1], "movies": report.movies, "contactSheets": report.contact_sheets,
+            "seconds": round(report.seconds, 3), "folder": str(out)}
+
+
+@click.command(name="demo")
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder to create.")
+@click.option("--model", type=click.Path(exists=True), help="Model folder or .safetensors (default: shipped).")
+@click.option("--no-render", is_flag=True, help="Skip the preview render.")
+@click.option("--force", is_flag=True, help="Replace an earlier demo in DIR.")
+@click.option("--json", "as_json", is_flag=True, help="Print one machine-readable summary.")
+def command(out_dir, model, no_render, force, as_json):
+    """Synthesize, process and render the bundled clip with three samples."""
+    from difface_usd.errors import AudioError
+
+    audio = demo_audio()
+    if not audio.is_file():
+        raise AudioError(f"{audio}: the bundled demo clip is missing from this install")
+    out = Path(out_dir).absolute()
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    with step_progress(not as_json) as progress:
+        summary = synth_shot(str(audio), str(out / "shot.usda"), model=model, samples=DEMO_SAMPLES, force=force,
+                             progress=progress)
+    preview = None if no_render else _render(out / "shot.usda", out / "preview", as_json)
+    report = {"shot": str(out / "shot.usda"), "headAsset": str(out / "shot.head.usda"), "audio": str(audio),
+              "process": summary.as_dict(), "preview": preview, "seconds": round(time.perf_counter() - started, 3)}
+    if as_json:
+        click.echo(json.dumps(report, indent=2, sort_keys=True))
+        return
+    click.echo(f"shot:          {report['shot']}  (open it in any USD viewer; variants diffaceSample/sample0..2)")
+    click.echo(f"head asset:    {report['headAsset']}")
+    click.echo(f"result layer:  {summary.output}  ({'written' if summary.written else 'unchanged'})")
+    if preview:
+        click.echo(f"preview:       {preview['folder']}  ({preview['frames']} frames x {DEMO_SAMPLES} takes, "
+                   f"{preview['backend']})")
+        for movie in preview["movies"]:
+            click.echo(f"movie:         {movie}")
+    elif not no_render:
+        click.echo("preview:       hydra_preview is not installed; skipped")
