@@ -83,23 +83,28 @@ class RasterRenderer:
         if len(tris) == 0:
             return frame
 
+        # Barycentrics are affine in the pixel position: b_k = a_k x + b_k y + c_k per triangle,
+        # so each candidate costs three gathers per coordinate instead of re-deriving edges.
+        inv_area = 1.0 / area
+        coef = []
+        for p, q in ((v1, v2), (v2, v0)):  # b0 from edge v1->v2, b1 from edge v2->v0
+            a_x = -(q[:, 1] - p[:, 1]) * inv_area
+            a_y = (q[:, 0] - p[:, 0]) * inv_area
+            coef.append((a_x, a_y, -(a_x * p[:, 0] + a_y * p[:, 1])))
+
         # Candidate (triangle, pixel) pairs.
         count = bw * bh
-        tri_id = np.repeat(np.arange(len(tris)), count)
-        local = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-        px = x_lo[tri_id] + local % bw[tri_id]
-        py = y_lo[tri_id] + local // bw[tri_id]
+        tri_id = np.repeat(np.arange(len(tris), dtype=np.int32), count)
+        local = np.arange(count.sum(), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+        row, col = np.divmod(local, bw[tri_id])
+        px = x_lo[tri_id] + col
+        py = y_lo[tri_id] + row
         cx, cy = px + 0.5, py + 0.5
-
-        def edge(a, b):  # signed area of (a, b, pixel centre), per candidate
-            return (b[tri_id, 0] - a[tri_id, 0]) * (cy - a[tri_id, 1]) - (b[tri_id, 1] - a[tri_id, 1]) * (cx - a[tri_id, 0])
-
-        inv_area = 1.0 / area[tri_id]
-        b0 = edge(v1, v2) * inv_area
-        b1 = edge(v2, v0) * inv_area
+        b0 = coef[0][0][tri_id] * cx + coef[0][1][tri_id] * cy + coef[0][2][tri_id]
+        b1 = coef[1][0][tri_id] * cx + coef[1][1][tri_id] * cy + coef[1][2][tri_id]
         b2 = 1.0 - b0 - b1
-        inside = (b0 >= 0) & (b1 >= 0) & (b2 >= 0)
-        tri_id, px, py, b0, b1, b2 = tri_id[inside], px[inside], py[inside], b0[inside], b1[inside], b2[inside]
+        inside = np.nonzero((b0 >= 0) & (b1 >= 0) & (b2 >= 0))[0]
+        tri_id, px, py, b0, b1, b2 = (a[inside] for a in (tri_id, px, py, b0, b1, b2))
 
         # Perspective-correct weights: interpolate 1/z in screen space.
         inv_z = 1.0 / depth[tris]                                          # [T, 3]

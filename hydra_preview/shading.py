@@ -42,11 +42,12 @@ def phong(normal_view: np.ndarray, to_eye: np.ndarray, albedo: np.ndarray) -> np
     """Shaded linear RGB [M, 3] for unit camera-space normals (already facing the viewer), unit
     directions to the eye and albedo, as VTK computes it: ambient*albedo +
     sum_l I_l * (diffuse*albedo*max(N.L, 0) + specular*max(R.V, 0)^power * [N.L > 0])."""
-    dirs = unit_light_dirs()
-    intensity = np.array([light.intensity for light in LIGHTS])
-    n_dot_l = normal_view @ dirs.T                                         # [M, L]
-    reflect = 2.0 * n_dot_l[..., None] * normal_view[:, None, :] - dirs[None]  # R = 2(N.L)N - L
-    r_dot_v = np.einsum("mlc,mc->ml", reflect, to_eye)
-    diffuse = (np.maximum(n_dot_l, 0.0) * intensity).sum(axis=1, keepdims=True)
-    spec = ((n_dot_l > 0) * np.maximum(r_dot_v, 0.0) ** SPECULAR_POWER * intensity).sum(axis=1, keepdims=True)
-    return AMBIENT * albedo + DIFFUSE * diffuse * albedo + SPECULAR * spec
+    n_dot_v = np.einsum("mc,mc->m", normal_view, to_eye)
+    diffuse = np.zeros(len(normal_view))
+    spec = np.zeros(len(normal_view))
+    for light, d in zip(LIGHTS, unit_light_dirs()):
+        n_dot_l = normal_view @ d
+        r_dot_v = 2.0 * n_dot_l * n_dot_v - to_eye @ d               # R.V with R = 2(N.L)N - L
+        diffuse += light.intensity * np.maximum(n_dot_l, 0.0)
+        spec += light.intensity * np.where(n_dot_l > 0, np.maximum(r_dot_v, 0.0) ** SPECULAR_POWER, 0.0)
+    return (AMBIENT + DIFFUSE * diffuse)[:, None] * albedo + SPECULAR * spec[:, None]
