@@ -218,3 +218,40 @@ def test_unwritable_or_published_output_refused(tmp_path, tiny_model, output):
     with pytest.raises(OutputError, match=os.path.basename(output)):
         _process(shot, tiny_model, output=str(tmp_path / output))
     assert digest_files(tmp_path) == before
+
+
+def test_head_keyframe_and_attach_to_edit_layer(tmp_path, tiny_model):
+    """A head-only edit (orient keyframe) in an edit layer; the result is attached into that layer."""
+    shot = tiny_shot(tmp_path, tcps=30, start=1, seconds=1.5)
+    _process(shot, tiny_model, attach=True)
+    quat = Gf.Quatf(Gf.Rotation(Gf.Vec3d(0, 1, 0), 20).GetQuat())
+    layer = Sdf.Layer.CreateNew(str(tmp_path / "turn.usda"))
+    layer.timeCodesPerSecond = layer.framesPerSecond = 30
+    head = Sdf.CreatePrimInLayer(layer, "/Shot/Head")
+    head.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceEditAPI:turn"]))
+    part = Sdf.AttributeSpec(head, "difface:edit:turn:part", Sdf.ValueTypeNames.Token, Sdf.VariabilityUniform)
+    part.default = "head"
+    keys = Sdf.AttributeSpec(head, "difface:edit:turn:orient", Sdf.ValueTypeNames.Quatf)
+    layer.SetTimeSample(keys.path, 20, quat)
+    layer.Save()
+    root = Sdf.Layer.FindOrOpen(str(shot))
+    root.subLayerPaths.insert(0, "./turn.usda")
+    root.Save()
+    _, face_before = composed_points(shot)
+    summary = _process(shot, tiny_model, attach_to=str(tmp_path / "turn.usda"), seed=9)
+    assert summary.attached_to == str(tmp_path / "turn.usda")
+    assert Sdf.Layer.FindOrOpen(str(tmp_path / "turn.usda")).subLayerPaths[0] == "./shot.difface.turn.usdc"
+    stage = Usd.Stage.Open(str(shot))
+    assert stage.GetPrimAtPath("/Shot/Head").GetAttribute("xformOp:orient:difface").Get(20) == quat
+    _, face_after = composed_points(shot)
+    np.testing.assert_array_equal(face_after, face_before)            # part = head: the face is kept
+    assert summary.edits == ["/Shot/Head:turn"]
+
+
+def test_prim_filter_and_unknown_prim(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path)
+    with pytest.raises(StageError, match="/Shot/Nope"):
+        _process(shot, tiny_model, prims=["/Shot/Nope"])
+    with pytest.raises(StageError, match="/Shot/Audio: has neither"):
+        _process(shot, tiny_model, prims=["/Shot/Audio"])
+    assert _process(shot, tiny_model, prims=["/Shot/Head"]).prims == ["/Shot/Head/Face", "/Shot/Head"]

@@ -111,11 +111,12 @@ class PartPlan:
 
 
 def plan_part(edits: list[Edit], part: str, shot: Shot, current: np.ndarray | None) -> PartPlan | None:
-    """Combine the edits that touch ``part``; None when no edit does."""
+    """Combine the edits that touch ``part``. A part no edit touches is kept as it is (None when
+    there is nothing to keep: then it is sampled in full)."""
     relevant = [e for e in edits if e.regenerates(part) or (e.face_keys if part == "face" else e.head_keys)]
-    if not relevant:
-        return None
     regenerate = np.zeros(shot.n_frames, dtype=bool)
+    if not relevant:
+        return PartPlan(regenerate, {}, current) if current is not None else None
     keys: dict[int, np.ndarray] = {}
     times = shot.times
     for edit in relevant:

@@ -75,6 +75,9 @@ def attach_sublayer(target: Sdf.Layer, path: str | os.PathLike) -> bool:
         return False
     if not target.realPath:
         raise OutputError(f"{target.identifier}: cannot attach to a layer that has no file")
+    if target.GetFileFormat().formatId == "usdz" or "[" in target.identifier:
+        raise OutputError(f"{target.identifier}: cannot attach into a usdz package; attach the result in a "
+                          "layer that sublayers or references the package")
     target.subLayerPaths.insert(0, relative_asset_path(target, path))
     try:
         atomic_export(target, target.realPath)
