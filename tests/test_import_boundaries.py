@@ -18,10 +18,12 @@ def test_package_import_is_light():
     assert "torch" not in mods and "pxr" not in mods
 
 
-@pytest.mark.parametrize("module", ["difface_usd.engine", "difface_usd.engine.api"])
+@pytest.mark.parametrize(
+    "module", ["difface_usd.engine.api", "difface_usd.engine.training", "difface_usd.engine.audio.whisper"]
+)
 def test_engine_does_not_import_pxr(module):
     mods = _modules_after(f"import {module}")
-    assert "torch" in mods
+    assert "torch" in mods  # the check is meaningful: the engine really loaded
     assert not any(m == "pxr" or m.startswith("pxr.") for m in mods)
 
 
