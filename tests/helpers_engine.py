@@ -7,6 +7,7 @@ A model that listens can predict the mouth; one that does not, cannot.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from difface_usd.datasets.base import Clip
 
@@ -57,3 +58,50 @@ def make_clip(index: int, n_vertices: int = 40, seconds: float = 3.0, subject: s
 def make_dataset(n_clips: int = 8, n_vertices: int = 40, seconds: float = 3.0) -> list[Clip]:
     template = make_template(n_vertices)
     return [make_clip(i, n_vertices, seconds, subject=f"s{i % 2}", template=template) for i in range(n_clips)]
+
+
+def random_face_model(n_vertices: int = 20, feature_dim: int = 80, seed: int = 0, **kw):
+    """An untrained face denoiser with a non-zero decoder (so outputs depend on every input)."""
+    import torch
+
+    from difface_usd.engine.models import FaceDenoiser
+
+    torch.manual_seed(seed)
+    m = FaceDenoiser(n_vertices, feature_dim, channels=(32, 32, 32), **kw)
+    torch.nn.init.normal_(m.decoder.weight, std=0.05)
+    return m.eval()
+
+
+_TRAINED: dict[str, str] = {}
+
+
+def trained_models() -> str:
+    """Folder with face.* and head.* trained briefly (once per test process) on the fabricated set."""
+    import tempfile
+
+    import torch
+
+    from difface_usd.engine.training import TrainConfig, train
+
+    if "dir" not in _TRAINED:
+        out = tempfile.mkdtemp(prefix="difface-engine-models-")
+        clips = make_dataset(12, seconds=3.0)
+        common = dict(encoder="logmel", sampler="ddim", sample_steps=25, val_every=100)
+        train(clips, out, TrainConfig("face", steps=300, batch_size=16, channels=[32, 32, 32], **common),
+              progress=False)
+        train(clips, out, TrainConfig("head", steps=400, batch_size=8, window=64, lr=1e-3,
+                                      channels=[32, 32, 32], **common), progress=False)
+        _TRAINED["dir"] = out
+    return _TRAINED["dir"]
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """The engine tests run tiny models: one thread avoids OpenMP oversubscription on a shared
+    2-core machine (measured: 2 threads under load made the training fixture ~15x slower)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)

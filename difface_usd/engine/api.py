@@ -96,8 +96,10 @@ class Models:
     def get(self, part: str) -> LoadedModel:
         m = getattr(self, part)
         if m is None:
-            where = self.source or str(DEFAULT_MODEL_DIR)
-            raise ModelError(f"no {part} model at {paths_for(Path(where) / part)[0] if Path(where).is_dir() else where}")
+            where = Path(self.source or DEFAULT_MODEL_DIR)
+            if where.is_dir():
+                raise ModelError(f"no {part} model: {paths_for(where / part)[0]} not found")
+            raise ModelError(f"no {part} model in {where} (pass parts=... or a folder with both models)")
         return m
 
 
@@ -106,7 +108,7 @@ def load_models(source: str | os.PathLike | Models | None = None) -> Models:
     if isinstance(source, Models):
         return source
     path = Path(source) if source is not None else DEFAULT_MODEL_DIR
-    if path.is_dir():
+    if source is None or path.is_dir():
         found = {p: LoadedModel.load(path / p) for p in PARTS if paths_for(path / p)[0].is_file()}
         if not found:
             raise ModelError(f"no model in {path} (expected {paths_for(path / 'face')[0].name} "

@@ -48,7 +48,7 @@ class Scheduler:
         n_full = self.schedule.n_steps
         if not 1 <= n <= n_full:
             raise ValueError(f"steps must be between 1 and {n_full}, got {n}")
-        ts = np.unique(np.round(np.linspace(0, n_full - 1, n)).astype(np.int64))[::-1]
+        ts = np.round(np.linspace(n_full - 1, 0, n)).astype(np.int64)  # distinct for n <= n_full
         abar = self.schedule.alphas_cumprod
         # The last step returns x0 itself (exactly), so edits under a mask hold to the bit.
         self.steps = [self._step(int(t), abar[t], abar[p]) if p >= 0 else Step(int(t), 1.0, 0.0, 0.0)

@@ -265,7 +265,9 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
         enc_name, enc_cfg = base_cfg["audio_encoder"]["name"], base_cfg["audio_encoder"]["config"]
         norm, styles = base_cfg["normalisation"], list(base_cfg.get("styles", []))
         if cfg.new_style:
-            fixed_style = _add_style(model)
+            with torch.random.fork_rng():
+                torch.manual_seed(cfg.seed)
+                fixed_style = _add_style(model)
             styles.append(cfg.new_style)
             for name, p in model.named_parameters():
                 p.requires_grad_(name.startswith(("style.", "decoder.")))
@@ -273,7 +275,9 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
     else:
         encoder = get_encoder(cfg.encoder, **cfg.encoder_config)
         styles = sorted({c.subject for c in train_clips}) if cfg.styles else []
-        model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
+        with torch.random.fork_rng():   # initial weights depend on the seed only
+            torch.manual_seed(cfg.seed)
+            model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
     n_vertices = getattr(model, "n_vertices", None)
     train_data = prepare_clips(train_clips, cfg.part, encoder, norm, styles, cfg.closure_weight, fixed_style, n_vertices)
     val_data = prepare_clips(val_clips, cfg.part, encoder, norm, styles, cfg.closure_weight, fixed_style, n_vertices)

@@ -1,0 +1,71 @@
+"""Checkpoints: safetensors + JSON round trip, clear errors, atomic writes."""
+import json
+import os
+
+import pytest
+import torch
+
+from difface_usd.engine import api
+from difface_usd.engine.checkpoints import load_model, paths_for, save_model
+from difface_usd.errors import ModelError, OutputError
+from helpers_engine import random_face_model, one_thread  # noqa: F401 (autouse fixture)
+
+
+def _save(tmp_path, **kw):
+    m = random_face_model(n_styles=2, **kw)
+    save_model(tmp_path / "face", m, {"part": "face", "fps": 30.0}, {"template": torch.zeros(20, 3)})
+    return m
+
+
+def test_round_trip_gives_identical_outputs(tmp_path):
+    m = _save(tmp_path)
+    loaded, config, extra = load_model(tmp_path / "face.safetensors")
+    assert config["architecture"] == m.architecture() and config["fps"] == 30.0
+    assert torch.equal(extra["template"], torch.zeros(20, 3))
+    x = torch.randn(1, 33, 60)
+    cond = m.condition(torch.randn(1, 33, 80), 33)
+    with torch.no_grad():
+        assert torch.equal(m(x, torch.tensor([9]), cond, torch.tensor([1])),
+                           loaded(x, torch.tensor([9]), cond, torch.tensor([1])))
+
+
+def test_files_are_safetensors_and_json_not_pickles(tmp_path):
+    _save(tmp_path)
+    st, js = paths_for(tmp_path / "face")
+    header_len = int.from_bytes(st.read_bytes()[:8], "little")
+    json.loads(st.read_bytes()[8:8 + header_len])   # a safetensors header is JSON
+    assert json.loads(js.read_text())["format"] == "difface-model"
+    assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+
+
+def test_missing_and_corrupt_files_name_the_path(tmp_path):
+    with pytest.raises(ModelError, match="nothere.safetensors"):
+        load_model(tmp_path / "nothere")
+    _save(tmp_path)
+    st = tmp_path / "face.safetensors"
+    st.write_bytes(b"garbage" * 10)
+    with pytest.raises(ModelError, match=str(st)):
+        load_model(st)
+
+
+def test_architecture_mismatch_is_a_model_error(tmp_path):
+    _save(tmp_path)
+    js = tmp_path / "face.json"
+    cfg = json.loads(js.read_text())
+    cfg["architecture"]["n_vertices"] = 21
+    js.write_text(json.dumps(cfg))
+    with pytest.raises(ModelError, match="face.safetensors"):
+        load_model(tmp_path / "face")
+
+
+def test_unwritable_destination_is_an_output_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OutputError, match="file"):
+        save_model(blocker / "face", random_face_model(), {"part": "face"})
+
+
+def test_default_models_missing_names_the_folder(tmp_path, monkeypatch):
+    monkeypatch.setattr(api, "DEFAULT_MODEL_DIR", tmp_path / "models")
+    with pytest.raises(ModelError, match=str(tmp_path / "models")):
+        api.load_models(None)

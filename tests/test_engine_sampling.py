@@ -1,0 +1,91 @@
+"""The sampling loop: guidance limits are exact, seeds are bit-identical, face edits are exact."""
+import numpy as np
+import pytest
+import torch
+
+from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler
+from difface_usd.engine.sampling import CHUNK_FRAMES, guided_features, sample
+from helpers_engine import random_face_model, one_thread  # noqa: F401 (autouse fixture)
+
+A = 80
+
+
+def _setup(frames=45, seed=0):
+    m = random_face_model()
+    g = torch.Generator().manual_seed(seed)
+    feats = torch.randn(1, frames, A, generator=g)
+    x = torch.randn(2, frames, 60, generator=g)
+    return m, m.condition(feats, frames), x
+
+
+@torch.no_grad()
+def test_guidance_zero_is_unconditional_and_one_is_conditional_exactly():
+    m, cond, x = _setup()
+    t = torch.tensor([123])
+    h0 = m.encode_frames(x, t)
+    uncond = m(x, t, m.condition(None, x.shape[1]))
+    conditional = m(x, t, cond)
+    assert not torch.equal(uncond, conditional)
+    assert torch.equal(m.decode_frames(guided_features(m, h0, cond, 0.0, None)), uncond)
+    assert torch.equal(m.decode_frames(guided_features(m, h0, cond, 1.0, None)), conditional)
+
+
+@torch.no_grad()
+@pytest.mark.parametrize("s", [0.5, 2.0])
+def test_guidance_on_features_equals_guidance_on_outputs(s):
+    """The decoder is affine, so guiding the 64-channel features and decoding once equals
+    uncond + s * (cond - uncond) on the decoded outputs (both passes run as one batch)."""
+    m, cond, x = _setup()
+    t = torch.tensor([7])
+    uncond = m(x, t, m.condition(None, x.shape[1]))
+    conditional = m(x, t, cond)
+    got = m.decode_frames(guided_features(m, m.encode_frames(x, t), cond, s, None))
+    torch.testing.assert_close(got, uncond + s * (conditional - uncond), rtol=1e-5, atol=1e-6)
+
+
+def _run(m, cond, guidance=0.5, seed=0, sampler="ddpm", steps=20, **kw):
+    sch = make_scheduler(sampler, NoiseSchedule(500))
+    return sample(m, cond, sch, steps=steps, samples=2, out_features=60, guidance=guidance,
+                  generator=torch.Generator().manual_seed(seed), **kw)
+
+
+def test_whole_sampler_s0_equals_null_condition_sampler():
+    m, cond, _ = _setup()
+    null = m.condition(None, cond.n_frames)
+    assert torch.equal(_run(m, cond, guidance=0.0), _run(m, null, guidance=1.0))
+    assert not torch.equal(_run(m, cond, guidance=0.5), _run(m, cond, guidance=0.0))
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
+def test_same_seed_is_bit_identical_and_seed_matters(sampler):
+    m, cond, _ = _setup()
+    a = _run(m, cond, sampler=sampler)
+    assert torch.equal(a, _run(m, cond, sampler=sampler))
+    assert not torch.equal(a, _run(m, cond, sampler=sampler, seed=1))
+
+
+def test_long_clip_is_chunked_and_deterministic():
+    frames = CHUNK_FRAMES + 77
+    m, cond, _ = _setup(frames)
+    a = _run(m, cond, steps=3)
+    assert a.shape == (2, frames, 60) and torch.isfinite(a).all()
+    assert torch.equal(a, _run(m, cond, steps=3))
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
+def test_face_edit_mask_is_exact_in_model_space(sampler):
+    m, cond, _ = _setup()
+    known = torch.randn(cond.n_frames, 60, generator=torch.Generator().manual_seed(5))
+    mask = torch.zeros(cond.n_frames, dtype=torch.bool)
+    mask[[0, 10, 11, 30]] = True
+    out = _run(m, cond, sampler=sampler, known=known, mask=mask)
+    assert torch.equal(out[:, mask], known[mask].expand(2, -1, -1))
+    free = _run(m, cond, sampler=sampler)
+    assert not torch.equal(out[:, ~mask], free[:, ~mask])   # the edit steers the other frames
+
+
+def test_progress_is_reported_per_step():
+    m, cond, _ = _setup()
+    seen = []
+    _run(m, cond, steps=5, progress=lambda d, n: seen.append((d, n)))
+    assert seen == [(i, 5) for i in range(1, 6)]

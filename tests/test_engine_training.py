@@ -1,0 +1,98 @@
+"""Training: loss falls, runs resume exactly, fine-tuning adds a style, loss weights and masks."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from difface_usd.datasets.base import Clip
+from difface_usd.engine.checkpoints import load_model
+from difface_usd.engine.training import TrainConfig, closure_weights, random_head_masks, train
+from difface_usd.errors import TopologyError
+from helpers_engine import make_clip, make_dataset, trained_models, one_thread  # noqa: F401 (autouse fixture)
+
+
+def _cfg(part="face", **kw):
+    base = dict(encoder="logmel", batch_size=4, channels=[16, 16, 16], val_every=2, window=30 if part == "face" else 32)
+    base.update(kw)
+    return TrainConfig(part, **base)
+
+
+def test_validation_loss_falls_during_training():
+    for part in ("face", "head"):
+        cfg = json.loads((__import__("pathlib").Path(trained_models()) / f"{part}.json").read_text())
+        history = cfg["training"]
+        assert history["completed_steps"] == history["steps"]
+    # retrain a tiny face model and compare against the untrained loss on the same fixed windows
+    clips = make_dataset(6, seconds=2.0)
+    from difface_usd.engine import training as tr
+    from difface_usd.engine.audio import get_encoder
+
+    enc = get_encoder("logmel")
+    cfg = _cfg(steps=120, batch_size=8, lr=1e-3)
+    train_clips, val_clips = tr._split(clips)
+    model, norm, _ = tr._build(cfg, train_clips, enc.feature_dim, [])
+    val = tr.prepare_clips(val_clips, "face", enc, norm, [], 5.0)
+    before = tr.validation_loss(model, val, tr.NoiseSchedule(500), cfg)
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        path = train(clips, d, cfg, progress=False)
+        after = json.loads(path.with_suffix(".json").read_text())["training"]["val_loss"]
+    assert after < 0.7 * before
+
+
+def test_resume_continues_exactly(tmp_path):
+    clips = make_dataset(3, seconds=1.5)
+    straight = train(clips, tmp_path / "a", _cfg(steps=6, save_every=3), progress=False)
+    train(clips, tmp_path / "b", _cfg(steps=3), progress=False)
+    resumed = train(clips, tmp_path / "b", _cfg(steps=6), progress=False)
+    ma, ca, _ = load_model(straight)
+    mb, cb, _ = load_model(resumed)
+    assert cb["training"]["completed_steps"] == 6
+    for (ka, va), (kb, vb) in zip(ma.state_dict().items(), mb.state_dict().items()):
+        assert ka == kb and torch.equal(va, vb), ka
+
+
+def test_finetune_new_style_trains_only_style_and_decoder(tmp_path):
+    clips = make_dataset(3, seconds=1.5)
+    base = train(clips, tmp_path / "base", _cfg(steps=3), progress=False)
+    actor = [make_clip(40 + i, subject="actor") for i in range(2)]
+    tuned = train(actor, tmp_path / "tuned", _cfg(steps=4, init=str(base), new_style="actor"), progress=False)
+    m0, _, _ = load_model(base)
+    m1, cfg, _ = load_model(tuned)
+    assert cfg["styles"] == ["actor"] and m1.n_styles == 1
+    s0, s1 = m0.state_dict(), m1.state_dict()
+    for k, v in s0.items():
+        same = torch.equal(v, s1[k])
+        assert same != k.startswith("decoder."), k
+    from difface_usd.engine.api import synthesize
+
+    c = actor[0]
+    out = synthesize((c.audio, c.sample_rate), model=tuned, style="actor", steps=3, sampler="ddim", parts=("face",))
+    assert out.face.shape == (1, c.n_frames, 40, 3)
+
+
+def test_closure_frames_are_weighted_from_phoneme_timings():
+    clip = Clip("c", "s", 30.0, meta={"phonemes": [("hh", 0.0, 0.1), ("M", 0.1, 0.2), ("b", 0.5, 0.55)]})
+    w = closure_weights(clip, 30, 5.0)
+    assert np.nonzero(w == 5.0)[0].tolist() == [3, 4, 5, 15, 16]
+    assert w.sum() == 25 + 5 * 5
+
+
+def test_head_masks_cover_every_kind():
+    masks = random_head_masks(400, 64, torch.Generator().manual_seed(0))
+    known = masks.sum(1)
+    assert (known == 0).any()                              # no mask
+    assert ((known > 0) & (known <= 4)).any()              # sparse keyframes
+    starts_known = masks[:, 0] & masks[:, -1] & (known < 64)
+    assert starts_known.any()                              # in-between gap
+    assert (masks[:, 0] & ~masks[:, -1]).any() and (~masks[:, 0] & masks[:, -1]).any()   # extrapolation
+
+
+def test_vertex_count_mismatch_names_the_clip(tmp_path):
+    clips = make_dataset(3, seconds=1.5)
+    clips.append(make_clip(9, n_vertices=41, seconds=1.5))
+    clips[-1].id = "odd-one"
+    clips.append(make_clip(10, seconds=1.5))
+    with pytest.raises(TopologyError, match="odd-one"):
+        train(clips, tmp_path, _cfg(steps=1), progress=False)
