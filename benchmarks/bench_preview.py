@@ -45,6 +45,45 @@ def main() -> None:
                 print(f"{backend:6s} workers={workers}: {report.fps:6.1f} frames/s rendering + EXR + proxy "
                       f"({report.renderer}); whole call incl. start-up, contact sheet, movie: {total:5.2f} s")
         agreement(stage, args.resolution)
+        for backend in args.backends.split(","):
+            breakdown(stage, backend, args.resolution, Path(tmp) / "breakdown")
+
+
+def breakdown(stage: Path, backend: str, size: int, out: Path, frames: int = 24) -> None:
+    """Mean milliseconds per step of one frame, in this process, over the first `frames` frames."""
+    import numpy as np
+
+    from hydra_preview.exr import frame_path, write_exr
+    from hydra_preview.preview import _make_renderer, resolve_backend
+    from hydra_preview.review import display_image, write_image
+    from hydra_preview.scene import Shot, auto_camera
+
+    used, _ = resolve_backend(backend)
+    if used != backend:
+        return
+    out.mkdir(exist_ok=True)
+    shot = Shot(stage)
+    first = shot.frame_range()[0]
+    camera = auto_camera([shot], list(range(first, first + frames)), 1.0)
+    renderer = _make_renderer(backend, size, size)
+    steps = {"read stage": [], "draw": [], "EXR write": [], "display + burn-in": [], "JPEG write": []}
+    for frame in range(first, first + frames):
+        t0 = time.perf_counter()
+        meshes = shot.meshes(frame)
+        t1 = time.perf_counter()
+        image = renderer.render(meshes, camera)
+        t2 = time.perf_counter()
+        write_exr(frame_path(out, "b", frame, "exr"), image, {"frame": frame})
+        t3 = time.perf_counter()
+        pixels = display_image(image.rgba[..., :3], f"{frame:04d}")
+        t4 = time.perf_counter()
+        write_image(frame_path(out, "b", frame, "jpg"), pixels)
+        t5 = time.perf_counter()
+        for key, seconds in zip(steps, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+            steps[key].append(seconds * 1000)
+    renderer.close()
+    parts = ", ".join(f"{k} {np.mean(v[1:]):.1f}" for k, v in steps.items())   # frame 1 warms up
+    print(f"{backend:6s} one process, ms per frame: {parts}; total {sum(np.mean(v[1:]) for v in steps.values()):.1f}")
 
 
 def agreement(stage: Path, size: int) -> None:
