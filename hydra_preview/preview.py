@@ -15,6 +15,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+import soundfile
 
 from difface_usd.errors import DifaceError, OutputError, StageError
 from difface_usd.stage.names import VARIANT_SET as SAMPLES_VARIANT_SET  # the result layer's samples
@@ -197,32 +198,6 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
     return results
 
 
-def _movie_audio(shot: Shot, frames: list[int], out_dir: Path, name: str) -> Path | None:
-    """A WAV of the dialogue heard over `frames`, starting at the first frame (silence before
-    the clip starts), or None when the stage has no SpatialAudio prim."""
-    from pxr import Usd, UsdMedia
-
-    prims = [p for p in shot.stage.Traverse(Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
-             if p.IsA(UsdMedia.SpatialAudio)]
-    if not prims:
-        return None
-    import soundfile
-
-    from difface_usd.stage.audio import read_shot_audio
-
-    audio = read_shot_audio(UsdMedia.SpatialAudio(prims[0]))
-    tcps, rate = shot.time_codes_per_second, audio.sample_rate
-    lead = int(round((frames[0] - audio.start) / tcps * rate))   # samples of the clip before frame 0
-    length = int(round(len(frames) / tcps * rate))
-    clip = audio.samples[max(lead, 0):max(lead, 0) + length] if lead >= 0 else \
-        np.concatenate([np.zeros(-lead, np.float32), audio.samples])[:length]
-    if len(clip) == 0:
-        return None
-    wav = out_dir / f".{name}.{os.getpid()}.audio.wav"
-    soundfile.write(str(wav), clip, rate, subtype="PCM_16")
-    return wav
-
-
 def _read_rgb8(path: str) -> np.ndarray:
     import OpenImageIO as oiio
 
@@ -257,6 +232,7 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     else:
         view = auto_camera(list(shots.values()), frame_list, width / height)
 
+    sound = shot.dialogue(frame_list) if movie else None   # before any frame: a bad clip fails early
     stem = Path(stage_path).stem
     jobs = []
     for selection, label in selections:
@@ -288,7 +264,10 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
         report.contact_sheets.append(str(sheet_path))
 
     if movie:
-        wav = _movie_audio(shot, frame_list, out, stem)
+        wav = None
+        if sound is not None:
+            wav = out / f".{stem}.{os.getpid()}.audio.wav"
+            soundfile.write(str(wav), sound[0], sound[1], subtype="PCM_16")
         try:
             tcps = shot.time_codes_per_second
             for label, done in by_variant.items():

@@ -17,7 +17,7 @@ import numpy as np
 # once the schema registry has been used in the process (see difface_usd.stage).
 import difface_usd.stage  # noqa: F401
 from difface_usd.errors import StageError
-from pxr import Gf, Sdf, Usd, UsdGeom
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdMedia
 
 from .camera import ViewCamera, fitted_fov_y, frame_bounds
 
@@ -120,6 +120,26 @@ class Shot:
         if not self.stage.HasAuthoredTimeCodeRange():
             return 0, 0
         return math.ceil(self.stage.GetStartTimeCode()), math.floor(self.stage.GetEndTimeCode())
+
+    def dialogue(self, frames: list[int]) -> tuple[np.ndarray, int] | None:
+        """(mono samples, rate) of the dialogue heard over `frames`, starting at the first frame
+        (silence before the clip starts), from the stage's first SpatialAudio prim, resolved and
+        placed in time by difface_usd.stage.audio. None when the stage has no such prim."""
+        from difface_usd.stage.audio import read_shot_audio
+
+        prims = [p for p in self.stage.Traverse(Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
+                 if p.IsA(UsdMedia.SpatialAudio)]
+        if not prims:
+            return None
+        audio = read_shot_audio(UsdMedia.SpatialAudio(prims[0]))
+        rate = audio.sample_rate
+        lead = int(round((frames[0] - audio.start) / self.time_codes_per_second * rate))  # clip samples before
+        length = int(round(len(frames) / self.time_codes_per_second * rate))
+        if lead >= 0:
+            clip = audio.samples[lead:lead + length]
+        else:
+            clip = np.concatenate([np.zeros(-lead, np.float32), audio.samples])[:length]
+        return (clip, rate) if len(clip) else None
 
     # --- geometry ---------------------------------------------------------------------------
     def meshes(self, frame: float) -> list[DrawMesh]:

@@ -269,3 +269,17 @@ def test_cli_renders_and_reports_errors(shot, tmp_path):
         [sys.executable, "-c", "import sys, hydra_preview; hydra_preview.render(sys.argv[1], sys.argv[2], "
          "frames='1:1', resolution=(16, 16), workers=1, movie=True); print(' '.join(sys.modules))",
          str(path), str(tmp_path / "t")], capture_output=True, text=True, check=True).stdout.split()
+
+
+def test_unreadable_stage_and_missing_audio_fail_before_any_frame(shot, tmp_path):
+    garbage = tmp_path / "garbage.usda"
+    garbage.write_text("#usda 1.0\nthis is not usd {{{\n")
+    with pytest.raises(StageError, match="garbage.usda"):
+        render(garbage, tmp_path / "a")
+    path = tmp_path / "mute.usda"
+    build_sample_stage(path, n_frames=2)
+    (tmp_path / "mute.wav").unlink()
+    out = tmp_path / "b"
+    with pytest.raises(DifaceError, match="mute.wav"):
+        render(path, out, resolution=(32, 32), backend="raster", movie=True, workers=1)
+    assert not out.exists() or not any(out.iterdir())
