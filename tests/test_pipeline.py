@@ -15,7 +15,7 @@ def _process(shot, model, **kw):
     return process_stage(shot, model=str(model), **kw)
 
 
-@pytest.mark.parametrize("tcps,start,offset", [(24.0, 1001.0, 0.25), (30.0, 1.0, 0.0)])
+@pytest.mark.parametrize("tcps,start,offset", [(24.0, 1001.0, 0.25), (30.0, 1.0, 0.0), (60.0, 1.0, 0.0)])
 def test_result_lands_on_stage_frames_and_covers_audio(tmp_path, tiny_model, tcps, start, offset):
     shot = tiny_shot(tmp_path, tcps=tcps, start=start, media_offset=offset, seconds=2.0)
     before = digest_files(tmp_path)

@@ -15,3 +15,17 @@ def test_reference_lists_every_property():
     text = render()
     for name in ("difface:audio", "difface:pivot", "difface:edit:<name>:points", "difface:edit:<name>:ranges"):
         assert f"`{name}`" in text
+
+
+def test_pipeline_recipe_snippets_parse():
+    """Every usda snippet in docs/pipeline.md is valid usda (with `[...]` standing for data)."""
+    import re
+
+    from pxr import Sdf
+
+    text = (DOC.parent / "pipeline.md").read_text()
+    snippets = re.findall(r"```usda\n(.*?)```", text, flags=re.S)
+    assert len(snippets) == 3
+    for snippet in snippets:
+        layer = Sdf.Layer.CreateAnonymous(".usda")
+        assert layer.ImportFromString(snippet.replace("[...]", "[]")), snippet
