@@ -243,6 +243,7 @@ def _add_style(model: Denoiser) -> int:
 
 
 def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
+          val_clips: Sequence[Clip] | None = None,
           progress: bool = True, log: Callable[[str], None] | None = None) -> Path:
     """Train (or resume, or fine-tune) and write ``out_dir/<part>.safetensors`` + ``.json``.
 
@@ -252,7 +253,10 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
     from .audio import get_encoder
 
     out_dir = Path(out_dir)
-    train_clips, val_clips = _split(clips)
+    if val_clips is None:
+        train_clips, val_clips = _split(clips)
+    else:
+        train_clips, val_clips = list(clips), list(val_clips)
     if not train_clips:
         raise DifaceError("the training set is empty")
     fps = float(train_clips[0].fps)

@@ -1,0 +1,71 @@
+"""``difface train face|head``: train, resume or fine-tune a denoiser on a dataset folder."""
+from __future__ import annotations
+
+import json
+
+import click
+
+
+def _channels(value: str | None):
+    if not value:
+        return None
+    try:
+        return [int(c) for c in value.split(",")]
+    except ValueError:
+        raise click.BadParameter("expected comma-separated integers, e.g. 64,128,256") from None
+
+
+@click.command(name="train", help="Train a face or head model.")
+@click.argument("part", type=click.Choice(["face", "head"]))
+@click.option("--data", required=True, type=click.Path(exists=True, file_okay=False),
+              help="Dataset folder: our corpus (manifest.json), VOCASet or HDTF layout.")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False),
+              help="Output folder: <part>.safetensors/.json and a resumable <part>.train_state.")
+@click.option("--init", type=click.Path(exists=True, dir_okay=False), help="Fine-tune from this checkpoint.")
+@click.option("--new-style", help="With --init: add this style and train only style + decoder.")
+@click.option("--steps", type=int, default=2000, show_default=True, help="Total optimiser steps.")
+@click.option("--batch-size", type=int, default=16, show_default=True)
+@click.option("--window", type=int, help="Frames per window [default: 30 face, 288 head].")
+@click.option("--lr", type=float, default=1e-4, show_default=True)
+@click.option("--encoder", default="whisper-tiny.en", show_default=True, help="Audio encoder name.")
+@click.option("--channels", help="Trunk channels per level, e.g. 64,128,256.")
+@click.option("--styles/--no-styles", default=False, help="One style vector per training subject.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--val-every", type=int, default=100, show_default=True)
+@click.option("--save-every", type=int, default=500, show_default=True)
+@click.option("--sampler", type=click.Choice(["ddpm", "ddim"]), default="ddpm", show_default=True,
+              help="Default sampler written into the checkpoint.")
+@click.option("--sample-steps", type=int, default=500, show_default=True)
+@click.option("--guidance", type=float, help="Default guidance [default: 0.5 face, 1.0 head].")
+@click.option("--threads", type=int, default=2, show_default=True, help="torch CPU threads.")
+@click.option("--json", "as_json", is_flag=True, help="No progress bar; print a JSON summary.")
+def command(part, data, out, init, new_style, steps, batch_size, window, lr, encoder, channels, styles,
+            seed, val_every, save_every, sampler, sample_steps, guidance, threads, as_json):
+    import torch
+
+    from difface_usd.datasets import open_dataset
+    from difface_usd.engine.training import TrainConfig, read_config, train
+
+    if new_style and not init:
+        raise click.BadParameter("--new-style needs --init", param_hint="--new-style")
+    torch.set_num_threads(threads)
+    train_set, val_set = open_dataset(data, "train"), open_dataset(data, "val")
+    clips = [train_set[i] for i in range(len(train_set))]
+    val = [val_set[i] for i in range(len(val_set))] if len(val_set) else None
+    if not clips:   # a layout without a train split: split automatically
+        everything = open_dataset(data, "all")
+        clips, val = [everything[i] for i in range(len(everything))], None
+    cfg = TrainConfig(part, steps=steps, batch_size=batch_size, window=window, lr=lr, encoder=encoder,
+                      channels=_channels(channels), styles=styles, seed=seed, val_every=val_every,
+                      save_every=save_every, sampler=sampler, sample_steps=sample_steps, guidance=guidance,
+                      init=init, new_style=new_style)
+    path = train(clips, out, cfg, val_clips=val, progress=not as_json,
+                 log=None if as_json else click.echo)
+    config = read_config(path)
+    summary = {"model": str(path), "part": part, "steps": config["training"]["completed_steps"],
+               "val_loss": config["training"]["val_loss"], "styles": config["styles"],
+               "audio_encoder": config["audio_encoder"]["name"]}
+    if as_json:
+        click.echo(json.dumps(summary, sort_keys=True))
+    else:
+        click.echo(f"wrote {path} ({summary['steps']} steps, val loss {summary['val_loss']})")
