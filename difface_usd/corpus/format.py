@@ -13,14 +13,14 @@ import soundfile as sf
 
 from difface_usd.assets.arkit import ARKIT_NAMES
 from difface_usd.assets.deterministic_npz import npz_bytes, write_atomic
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DatasetError
 
 FORMAT = "difface-corpus"
 FORMAT_VERSION = 1
 SAMPLE_RATE = 16000
 
 
-class CorpusError(DifaceError):
+class CorpusError(DatasetError):
     """A corpus folder or clip is missing or malformed."""
 
 

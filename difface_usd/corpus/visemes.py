@@ -75,7 +75,7 @@ VISEMES: dict[str, Viseme] = {
     "g": _v({"jawOpen": 0.15}, alpha=0.35, spread=1.2, group="velar"),
     "ng": _v({"jawOpen": 0.12}, alpha=0.35, spread=1.2, group="velar"),
     "hh": _v({"jawOpen": 0.18}, alpha=0.2, spread=1.2, group="glottal"),
-    "sil": _v({}, alpha=0.8, spread=2.0, group="silence"),
+    "sil": _v({}, alpha=0.5, spread=1.2, group="silence"),
 }
 
 BILABIALS = frozenset(p for p, v in VISEMES.items() if v.closure)
