@@ -24,10 +24,9 @@ def frame_path(out_dir: Path, name: str, frame: int, ext: str) -> Path:
 def write_exr(path: Path, frame: Frame, metadata: dict) -> None:
     """Write one frame. `metadata` values: int, float or str (EXR int / double / string)."""
     path = Path(path)
-    depth = np.where(np.isfinite(frame.depth), frame.depth, np.inf).astype(np.float32)
     channels = {
         "RGBA": np.ascontiguousarray(frame.rgba, dtype=np.float16),
-        "Z": np.ascontiguousarray(depth),
+        "Z": np.ascontiguousarray(frame.depth, dtype=np.float32),
         "N.x": np.ascontiguousarray(frame.normal[..., 0], dtype=np.float32),
         "N.y": np.ascontiguousarray(frame.normal[..., 1], dtype=np.float32),
         "N.z": np.ascontiguousarray(frame.normal[..., 2], dtype=np.float32),

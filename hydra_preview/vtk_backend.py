@@ -86,7 +86,9 @@ class _MeshActors:
     def update(self, mesh: DrawMesh, normals: np.ndarray) -> None:
         self.poly.points[:] = mesh.points                     # in place; pyvista marks it Modified
         self.poly.point_data["Normals"][:] = normals
-        self.poly.point_data["Colors"][:] = _to_uint8(mesh.colors)
+        colors = _to_uint8(mesh.colors)
+        if not np.array_equal(colors, self.poly.point_data["Colors"]):  # re-uploads only when they change
+            self.poly.point_data["Colors"][:] = colors
         self.poly.point_data["NormalColors"][:] = _to_uint8(normals * 0.5 + 0.5)
 
     def show(self, lit: bool, visible: bool = True) -> None:
@@ -167,8 +169,7 @@ class VtkRenderer:
         normal = np.zeros((h, w, 3), np.float32)
         n = encoded[covered] * 2.0 - 1.0
         normal[covered] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-6)
-        rgba[..., 3] = covered
-        rgba[..., :3] *= covered[..., None]
+        rgba[..., 3] = covered       # the background is cleared to black: RGB is already premultiplied
         return Frame(rgba, depth, normal)
 
     def _read_rgba(self) -> np.ndarray:
@@ -187,12 +188,13 @@ class VtkRenderer:
         w, h = self.width, self.height
         arr = vtk.vtkFloatArray()
         self.plotter.render_window.GetZbufferData(0, 0, w - 1, h - 1, arr)
-        zb = vtk_to_numpy(arr).reshape(h, w)[::-1].astype(np.float64)
+        zb = vtk_to_numpy(arr).reshape(h, w)[::-1]
         near, far = self._clip
-        with np.errstate(divide="ignore"):
-            depth = 2.0 * near * far / (far + near - (2.0 * zb - 1.0) * (far - near))  # GL depth -> eye depth
-        depth[zb >= 1.0] = np.inf
-        return depth.astype(np.float32)
+        depth = np.full((h, w), np.inf, np.float32)
+        hit = zb < 1.0
+        z = zb[hit].astype(np.float64)
+        depth[hit] = 2.0 * near * far / (far + near - (2.0 * z - 1.0) * (far - near))  # GL depth -> eye depth
+        return depth
 
     def close(self) -> None:
         self.plotter.close()
