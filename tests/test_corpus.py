@@ -1,0 +1,138 @@
+"""Corpus generation (real TTS, real files), its format, and the CorpusDataset loader."""
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import soundfile as sf
+from click.testing import CliRunner
+
+from difface_usd.assets import ARKIT_NAMES, default_head
+from difface_usd.corpus import augment
+from difface_usd.corpus.sentences import generate_sentences, vocabulary
+from difface_usd.datasets import open_dataset
+from difface_usd.datasets.corpus import CorpusDataset
+from difface_usd.errors import DatasetError, DifaceError
+
+SAMPLE = Path(__file__).parent / "data" / "corpus_sample"
+needs_tts = pytest.mark.skipif(not (shutil.which("flite") and shutil.which("sox")), reason="flite/sox not installed")
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def tiny_corpus(tmp_path_factory):
+    """2 actors x 2 sentences plus the held-out voice, built through the CLI with 2 workers."""
+    from difface_cli.main import cli
+
+    out = tmp_path_factory.mktemp("corpus") / "c"
+    result = CliRunner().invoke(cli, ["corpus", "build", "--out", str(out), "--seed", "3", "--actors", "2",
+                                      "--sentences", "2", "--workers", "2", "--json"])
+    assert result.exit_code == 0, result.output
+    return out, json.loads(result.output)
+
+
+@needs_tts
+def test_build_is_deterministic_for_a_seed(tiny_corpus, tmp_path):
+    from difface_usd.corpus.build import build_corpus
+
+    first, _ = tiny_corpus
+    build_corpus(tmp_path / "again", seed=3, actors=2, sentences=2, workers=1)
+    assert _tree(first) == _tree(tmp_path / "again")
+    other = build_corpus(tmp_path / "other", seed=4, actors=2, sentences=2, workers=1)
+    assert other["clips"][0]["text"] != json.loads((first / "manifest.json").read_text())["clips"][0]["text"] \
+        or _tree(first) != _tree(tmp_path / "other")
+
+
+@needs_tts
+def test_manifest_splits_by_actor_sentence_and_voice(tiny_corpus):
+    root, summary = tiny_corpus
+    manifest = json.loads((root / "manifest.json").read_text())
+    assert manifest["format"] == "difface-corpus" and manifest["format_version"] == 1 and manifest["seed"] == 3
+    clips = manifest["clips"]
+    assert summary["clips"] == len(clips) == 6
+    by_split = {s: [c for c in clips if c["split"] == s] for s in ("train", "test", "unseen_voice")}
+    actors = {s: {c["actor"] for c in cs} for s, cs in by_split.items()}
+    sentences = {s: {c["sentence"] for c in cs} for s, cs in by_split.items()}
+    assert actors["train"].isdisjoint(actors["test"]) and actors["train"].isdisjoint(actors["unseen_voice"])
+    assert sentences["train"].isdisjoint(sentences["test"])
+    held_out = {c["voice"].split("-")[1] for c in by_split["unseen_voice"]}
+    assert held_out == {"awb"} and all("awb" not in c["voice"] for c in by_split["train"] + by_split["test"])
+    for clip in clips:
+        info = sf.info(root / clip["audio"])
+        assert info.samplerate == 16000 and info.channels == 1
+        assert abs(info.duration - clip["duration"]) < 1e-3
+        assert clip["frames"] == round(clip["duration"] * clip["fps"])
+        assert 0.5 < clip["duration"] < 14.0
+    assert all(c["alignment_check"]["median_ms"] < 40 for c in clips if c["alignment_check"])
+
+
+def test_loader_reads_the_committed_sample_consistently():
+    head = default_head()
+    data = open_dataset(SAMPLE, split="all")
+    assert isinstance(data, CorpusDataset) and len(data) == 2 and data.subjects == ["actor00", "actor01"]
+    for i in range(len(data)):
+        clip = data[i]
+        f = clip.n_frames
+        assert clip.vertices.shape == (f, len(head.points), 3) and clip.vertices.dtype == np.float32
+        assert clip.head.shape == (f, 3) and clip.template.shape == head.points.shape
+        assert clip.sample_rate == 16000 and abs(len(clip.audio) / 16000 * clip.fps - f) <= 0.5
+        weights = clip.meta["weights"]
+        assert weights.shape == (f, len(ARKIT_NAMES))
+        np.testing.assert_allclose(clip.vertices, head.pose(weights), atol=1e-6)
+        phones = clip.meta["phonemes"]
+        assert phones[0][1] == 0.0 and abs(phones[-1][2] - len(clip.audio) / 16000) < 0.02
+        assert all(a[2] == pytest.approx(b[1]) for a, b in zip(phones, phones[1:]))   # contiguous
+    assert [c.id for c in CorpusDataset(SAMPLE, split="test")] == ["actor01_s0001"]
+    assert len(CorpusDataset(SAMPLE, split="val")) == 0
+
+
+def test_loader_errors_name_the_file(tmp_path):
+    with pytest.raises(DatasetError, match="unknown split"):
+        CorpusDataset(SAMPLE, split="nope")
+    with pytest.raises(DifaceError, match="manifest.json"):
+        CorpusDataset(tmp_path, split="all")
+    broken = tmp_path / "broken"
+    shutil.copytree(SAMPLE, broken)
+    (broken / "motion" / "actor00_s0002.npz").write_bytes(b"garbage")
+    with pytest.raises(DatasetError, match="actor00_s0002.npz"):
+        CorpusDataset(broken)[0]
+
+
+@needs_tts
+def test_tempo_change_keeps_phone_times_on_the_audio():
+    sr = 16000
+    t = np.arange(2 * sr) / sr
+    audio = (0.3 * np.sin(2 * np.pi * 200 * t) * (t > 1.0)).astype(np.float32)   # a tone from 1.0 s
+    phones = [("sil", 0.0, 1.0), ("aa", 1.0, 2.0)]
+    out, moved = augment.apply_timing(audio, sr, phones, {"kind": "tempo", "factor": 1.08})
+    assert abs(moved[-1][2] - len(out) / sr) < 1e-6
+    onset = np.argmax(np.abs(out) > 0.05) / sr
+    assert abs(onset - moved[1][1]) < 0.03
+
+
+def test_noise_is_added_at_the_requested_snr():
+    rng = np.random.default_rng(0)
+    # half pause, half voice: SNR is relative to the speech, not to the pauses
+    t = np.arange(32000) / 16000
+    speech = (0.2 * np.abs(np.sin(2 * np.pi * 180 * t)) * (t >= 1.0)).astype(np.float32)
+    for snr in (36.0, 24.0):
+        noisy = augment.add_noise(speech, snr, rng)
+        voiced = speech[t >= 1.0].astype(np.float64)
+        measured = 10 * np.log10(np.mean(voiced ** 2) / np.mean((noisy - speech) ** 2.0))
+        assert abs(measured - snr) < 0.5
+
+
+def test_sentence_generator_is_ours_deterministic_and_alignable():
+    a, b = generate_sentences(60, seed=1), generate_sentences(60, seed=1)
+    assert a == b and len(set(a)) == 60 and a != generate_sentences(60, seed=2)
+    words = [len(s.split()) for s in a]
+    assert min(words) <= 2 and max(words) >= 20          # ~1 s replies up to ~12 s sentences
+    pocketsphinx = pytest.importorskip("pocketsphinx")
+    model = Path(pocketsphinx.get_model_path())
+    dictionary = next(model.rglob("cmudict-en-us.dict"))
+    known = {line.split()[0] for line in dictionary.read_text().splitlines() if line.strip()}
+    assert vocabulary() <= known
