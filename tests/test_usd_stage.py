@@ -168,3 +168,12 @@ def test_writer_unwritable_destination_leaves_nothing(tmp_path):
     with pytest.raises(OutputError, match="missing"):
         write_result_layer(tmp_path / "missing" / "r.usdc", [_result()], 30.0, {})
     assert digest_files(tmp_path) == {}
+
+
+def test_written_files_get_normal_permissions(tmp_path):
+    umask = os.umask(0o022)
+    try:
+        write_result_layer(tmp_path / "r.usdc", [_result()], 30.0, {})
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "r.usdc").stat().st_mode & 0o777 == 0o644

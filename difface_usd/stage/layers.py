@@ -11,6 +11,15 @@ from difface_usd.errors import OutputError
 from difface_usd.stage import names
 
 
+def _file_mode(dest: Path) -> int:
+    """The mode ``dest`` has, or what a plain ``open()`` would give a new file under the umask."""
+    if dest.exists():
+        return dest.stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def atomic_export(layer: Sdf.Layer, dest: str | os.PathLike) -> None:
     """Write ``layer`` to ``dest`` via a temporary file in the same folder and a rename.
 
@@ -27,6 +36,7 @@ def atomic_export(layer: Sdf.Layer, dest: str | os.PathLike) -> None:
     try:
         if not layer.Export(tmp):
             raise OutputError(f"{dest}: USD could not write the layer")
+        os.chmod(tmp, _file_mode(dest))       # mkstemp makes 0600; farm and DCC users must read it
         os.replace(tmp, dest)
     except BaseException:
         if os.path.exists(tmp):

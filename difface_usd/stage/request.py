@@ -80,11 +80,11 @@ def _asset(prim: Usd.Prim, name: str) -> str | None:
     return anchored_asset_path(attr)
 
 
-def read_settings(prim: Usd.Prim) -> Settings:
+def read_settings(prim: Usd.Prim, model_override: str | None = None) -> Settings:
     get = lambda name: prim.GetAttribute(name).Get()  # noqa: E731 - fallbacks come from the schema
     guidance, steps, sampler = get(names.GUIDANCE), get(names.STEPS), get(names.SAMPLER)
-    model = None
-    if _asset(prim, names.MODEL):
+    model = model_override
+    if model is None and _asset(prim, names.MODEL):
         model_value = prim.GetAttribute(names.MODEL).Get()
         model = model_value.resolvedPath
         if not model:
@@ -175,7 +175,7 @@ def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
 
 def read_target(stage: Usd.Stage, driver: Usd.Prim, face: Usd.Prim | None, head: Usd.Prim | None,
                 **overrides) -> Target:
-    settings = read_settings(driver).overridden(**overrides)
+    settings = read_settings(driver, overrides.get("model")).overridden(**overrides)
     audio = None
     targets = driver.GetRelationship(names.AUDIO_REL).GetForwardedTargets()
     if settings.conditioning == "audio" and targets:
