@@ -136,3 +136,24 @@ def test_sentence_generator_is_ours_deterministic_and_alignable():
     dictionary = next(model.rglob("cmudict-en-us.dict"))
     known = {line.split()[0] for line in dictionary.read_text().splitlines() if line.strip()}
     assert vocabulary() <= known
+
+
+DEMO = Path(__file__).parent.parent / "difface_usd" / "data" / "demo"
+
+
+def test_bundled_demo_line_is_short_16k_mono_with_its_phones():
+    info = sf.info(DEMO / "line.wav")
+    assert info.samplerate == 16000 and info.channels == 1 and info.duration <= 10.0
+    meta = json.loads((DEMO / "line.json").read_text())
+    assert meta["text"] == (DEMO / "line.txt").read_text().strip()
+    assert meta["phonemes"][0][1] == 0.0 and abs(meta["phonemes"][-1][2] - info.duration) < 0.02
+    assert sum(p[0] in ("p", "b", "m") for p in meta["phonemes"]) >= 5
+
+
+@pytest.mark.skipif(not shutil.which("festival"), reason="festival not installed")
+def test_demo_line_regenerates_bit_for_bit(tmp_path):
+    from difface_usd.corpus.demo_clip import make_demo_clip
+
+    make_demo_clip(tmp_path)
+    for name in ("line.wav", "line.json", "line.txt"):
+        assert (tmp_path / name).read_bytes() == (DEMO / name).read_bytes()

@@ -42,3 +42,13 @@ def build(out, seed, actors, sentences, unseen_actors, workers, as_json) -> None
     for engine, check in summary["alignment"].items():
         click.echo(f"  pocketsphinx vs {engine:9s}: median start difference {check['median_start_diff_ms']:.1f} ms, "
                    f"{100 * check['within_30ms']:.0f}% within 30 ms")
+
+
+@command.command("demo-clip")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Folder for line.wav/.json/.txt.")
+def demo_clip(out) -> None:
+    """Regenerate the bundled demo line (festival SLT voice) with its text and phone timings."""
+    from difface_usd.corpus.demo_clip import make_demo_clip
+
+    info = make_demo_clip(out)
+    click.echo(f"{out}/line.wav: {info['duration']:.2f} s, {len(info['phonemes'])} phones, voice {info['voice']}")
