@@ -20,7 +20,8 @@ from difface_usd.errors import OutputError, StageError, TopologyError
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
-from difface_usd.stage.layers import attach_sublayer, provenance, read_provenance, shadowing_opinions
+from difface_usd.stage.layers import (attach_sublayer, check_attachable, provenance, read_provenance,
+                                      shadowing_opinions)
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.writer import TargetResult, write_result_layer
@@ -290,6 +291,8 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
 
     will_attach = attach or attach_to is not None
     target_layer = _attach_layer(stage, attach_to)
+    if will_attach:
+        check_attachable(target_layer)
     shadowed = shadowing_opinions(_stronger_layers(stage, target_layer), written_properties(plans))
     if shadowed and will_attach:
         raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "

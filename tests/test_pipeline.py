@@ -164,6 +164,19 @@ def _garbage_audio(folder):
     (folder / "line.wav").write_bytes(b"RIFF\x00\x00garbage")
 
 
+def _silent_audio(folder):
+    import soundfile
+
+    soundfile.write(str(folder / "line.wav"), np.zeros(32000, np.float32), 16000)
+
+
+def _audio_rel_to_mesh(folder):
+    layer = Sdf.Layer.FindOrOpen(str(folder / "shot.usda"))
+    rel = layer.GetRelationshipAtPath("/Shot/Head/Face.difface:audio")
+    rel.targetPathList.explicitItems = [Sdf.Path("/Shot/Head")]
+    layer.Save()
+
+
 def _wrong_type(folder):
     layer = Sdf.Layer.FindOrOpen(str(folder / "shot.usda"))
     cube = Sdf.PrimSpec(layer.GetPrimAtPath("/Shot"), "Box", Sdf.SpecifierDef, "Cube")
@@ -187,6 +200,8 @@ def _broken_stage(folder):
 BAD_INPUTS = [
     ("missing audio", _break_audio, AudioError, "line.wav"),
     ("undecodable audio", _garbage_audio, AudioError, "line.wav"),
+    ("silent audio", _silent_audio, AudioError, "line.wav.*silent"),
+    ("audio rel to a non-audio prim", _audio_rel_to_mesh, StageError, "/Shot/Head/Face: difface:audio targets /Shot/Head"),
     ("API on wrong prim type", _wrong_type, StageError, "/Shot/Box"),
     ("keyframe outside shot", _keyframe_outside, EditError, "/Shot/Head/Face"),
     ("stage fails to open", _broken_stage, StageError, "shot.usda"),
@@ -255,3 +270,18 @@ def test_prim_filter_and_unknown_prim(tmp_path, tiny_model):
     with pytest.raises(StageError, match="/Shot/Audio: has neither"):
         _process(shot, tiny_model, prims=["/Shot/Audio"])
     assert _process(shot, tiny_model, prims=["/Shot/Head"]).prims == ["/Shot/Head/Face", "/Shot/Head"]
+
+
+def test_usdz_stage_processes_but_cannot_be_attached_into(tmp_path, tiny_model):
+    from pxr import UsdUtils
+
+    src = tiny_shot(tmp_path / "src", seconds=1.0)
+    package = tmp_path / "shot.usdz"
+    UsdUtils.CreateNewUsdzPackage(str(src), str(package))
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match="usdz"):
+        _process(package, tiny_model, attach=True)
+    assert digest_files(tmp_path) == before                          # refused before anything was written
+    summary = _process(package, tiny_model)
+    assert summary.output == str(tmp_path / "shot.difface.usdc") and summary.frames["/Shot/Head/Face"]["count"] == 24
+    assert digest_files(tmp_path)["shot.usdz"] == before["shot.usdz"]

@@ -76,6 +76,18 @@ def is_attached(target: Sdf.Layer, path: str | os.PathLike) -> bool:
     return any(os.path.realpath(target.ComputeAbsolutePath(p)) == want for p in target.subLayerPaths)
 
 
+def check_attachable(target: Sdf.Layer) -> None:
+    """Raise unless ``target`` is a plain layer file difface can rewrite (call before sampling)."""
+    if not target.realPath:
+        raise OutputError(f"{target.identifier}: cannot attach to a layer that has no file")
+    if target.GetFileFormat().formatId == "usdz" or "[" in target.identifier:
+        raise OutputError(f"{target.identifier}: cannot attach into a usdz package; attach the result in a "
+                          "layer that sublayers or references the package")
+    folder = os.path.dirname(target.realPath)
+    if not os.access(target.realPath, os.W_OK) or not os.access(folder, os.W_OK):
+        raise OutputError(f"{target.realPath}: not writable, cannot attach the result to it")
+
+
 def attach_sublayer(target: Sdf.Layer, path: str | os.PathLike) -> bool:
     """Insert ``path`` as the strongest sublayer of ``target`` (rewritten atomically).
 
@@ -83,11 +95,7 @@ def attach_sublayer(target: Sdf.Layer, path: str | os.PathLike) -> bool:
     """
     if is_attached(target, path):
         return False
-    if not target.realPath:
-        raise OutputError(f"{target.identifier}: cannot attach to a layer that has no file")
-    if target.GetFileFormat().formatId == "usdz" or "[" in target.identifier:
-        raise OutputError(f"{target.identifier}: cannot attach into a usdz package; attach the result in a "
-                          "layer that sublayers or references the package")
+    check_attachable(target)
     target.subLayerPaths.insert(0, relative_asset_path(target, path))
     try:
         atomic_export(target, target.realPath)
