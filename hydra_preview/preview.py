@@ -198,6 +198,61 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
     return results
 
 
+def _plan_jobs(shots: dict, selections, frame_list, stage_path, out: Path, size, view: ViewCamera,
+               camera_path: str | None, backend: str) -> list[_Job]:
+    """Chunks of contiguous frames for every variant, with the metadata each frame carries."""
+    stem = Path(stage_path).stem
+    jobs = []
+    for selection, label in selections:
+        shot = shots[selection]
+        metadata = (("stagePath", str(Path(stage_path).resolve())), ("provenance", shot.provenance()),
+                    ("variant", shot.selected_variants()), ("camera", view.name),
+                    ("framesPerSecond", float(shot.stage.GetFramesPerSecond())))
+        name = f"{stem}_{label}" if label else stem
+        for i in range(0, len(frame_list), CHUNK):
+            jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
+                             size, view, camera_path or None, backend, metadata))
+    return jobs
+
+
+def _write_movies(proxies: dict[str, list[str]], out: Path, stem: str, sound, fps: float) -> list[str]:
+    """One movie per output name from its proxies, plus a side-by-side one when there are several
+    (the variants), all with the dialogue `sound` = (samples, rate) or None."""
+    wav = None
+    if sound is not None:
+        wav = out / f".{stem}.{os.getpid()}.audio.wav"
+        soundfile.write(str(wav), sound[0], sound[1], subtype="PCM_16")
+    movies = []
+    try:
+        for name, paths in proxies.items():
+            first = _read_rgb8(paths[0])
+            path = out / f"{name}.mp4"
+            encode_movie(path, (_read_rgb8(p) for p in paths), fps, (first.shape[1], first.shape[0]), wav)
+            movies.append(str(path))
+        if len(proxies) > 1:
+            path = out / f"{stem}_variants.mp4"
+            firsts = [_read_rgb8(paths[0]) for paths in proxies.values()]
+            size = (sum(f.shape[1] for f in firsts), firsts[0].shape[0])
+            encode_movie(path, (np.hstack([_read_rgb8(p) for p in frame]) for frame in zip(*proxies.values())),
+                         fps, size, wav)
+            movies.append(str(path))
+    finally:
+        if wav is not None:
+            wav.unlink(missing_ok=True)
+    return movies
+
+
+def _output_folder(out_dir) -> Path:
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{out}: cannot create output folder ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise OutputError(f"{out}: output folder is not writable")
+    return out
+
+
 def _read_rgb8(path: str) -> np.ndarray:
     import OpenImageIO as oiio
 
@@ -213,17 +268,9 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     if width < 8 or height < 8:
         raise DifaceError(f"resolution {width}x{height} is too small (8x8 at least)")
     shot = Shot(stage_path)
-    stage_file = str(Path(stage_path).resolve())
     frame_list = parse_frames(frames, shot)
     selections = variant_selections(shot, variants)
     used, fallback = resolve_backend(backend)
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(f"{out}: cannot create output folder ({exc.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise OutputError(f"{out}: output folder is not writable")
 
     # One automatic framing for the whole shot and every variant, so frames and samples line up.
     shots = {sel: (shot if not sel else Shot(stage_path, dict(sel))) for sel, _ in selections}
@@ -233,57 +280,28 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
         view = auto_camera(list(shots.values()), frame_list, width / height)
 
     sound = shot.dialogue(frame_list) if movie else None   # before any frame: a bad clip fails early
-    stem = Path(stage_path).stem
-    jobs = []
-    for selection, label in selections:
-        s = shots[selection]
-        metadata = (("stagePath", stage_file), ("provenance", s.provenance()),
-                    ("variant", s.selected_variants()), ("camera", view.name),
-                    ("framesPerSecond", float(s.stage.GetFramesPerSecond())))
-        name = f"{stem}_{label}" if label else stem
-        for i in range(0, len(frame_list), CHUNK):
-            jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
-                             (width, height), view, camera or None, used, metadata))
-
+    out = _output_folder(out_dir)
+    jobs = _plan_jobs(shots, selections, frame_list, stage_path, out, (width, height), view, camera, used)
     results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
     # Throughput from the first frame started to the last one written (worker start-up excluded).
     render_seconds = max(r[6] for r in results) - min(r[5] for r in results)
     names = {job.variant: job.name for job in jobs}
-    by_variant: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
+    done: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
     for label, frame, exr, proxy, *_ in results:
-        by_variant[label][frame] = (exr, proxy)
+        done[label][frame] = (exr, proxy)
 
-    report = RenderReport(stage_file, used, results[0][4], fallback, frame_list, (width, height), view.name,
-                          [label for _, label in selections])
-    for label, done in by_variant.items():
-        report.exrs += [done[f][0] for f in frame_list]
-        report.proxies += [done[f][1] for f in frame_list]
+    report = RenderReport(str(Path(stage_path).resolve()), used, results[0][4], fallback, frame_list,
+                          (width, height), view.name, [label for _, label in selections])
+    for label, frames_done in done.items():
+        report.exrs += [frames_done[f][0] for f in frame_list]
+        report.proxies += [frames_done[f][1] for f in frame_list]
         sheet_path = out / f"{names[label]}_contact.png"
         picked = pick_evenly(frame_list, CONTACT_FRAMES)
-        write_image(sheet_path, contact_sheet([_read_rgb8(done[f][1]) for f in picked]))
+        write_image(sheet_path, contact_sheet([_read_rgb8(frames_done[f][1]) for f in picked]))
         report.contact_sheets.append(str(sheet_path))
-
     if movie:
-        wav = None
-        if sound is not None:
-            wav = out / f".{stem}.{os.getpid()}.audio.wav"
-            soundfile.write(str(wav), sound[0], sound[1], subtype="PCM_16")
-        try:
-            tcps = shot.time_codes_per_second
-            for label, done in by_variant.items():
-                path = out / f"{names[label]}.mp4"
-                encode_movie(path, (_read_rgb8(done[f][1]) for f in frame_list), tcps, (width, height), wav)
-                report.movies.append(str(path))
-            if len(by_variant) > 1:
-                path = out / f"{stem}_variants.mp4"
-                labels = list(by_variant)
-                encode_movie(path, (np.hstack([_read_rgb8(by_variant[v][f][1]) for v in labels])
-                                    for f in frame_list), tcps, (width * len(labels), height), wav)
-                report.movies.append(str(path))
-        finally:
-            if wav is not None:
-                wav.unlink(missing_ok=True)
-
+        proxies = {names[label]: [frames_done[f][1] for f in frame_list] for label, frames_done in done.items()}
+        report.movies = _write_movies(proxies, out, Path(stage_path).stem, sound, shot.time_codes_per_second)
     report.seconds = time.perf_counter() - started
     report.fps = len(results) / render_seconds if render_seconds > 0 else 0.0
     return report

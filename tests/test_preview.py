@@ -241,8 +241,8 @@ def test_auto_falls_back_to_the_rasterizer_when_vtk_cannot_render(shot, tmp_path
 def test_bad_requests_name_the_stage_or_prim(shot, tmp_path, kwargs, error, words):
     path, _ = shot
     with pytest.raises(error, match=words):
-        render(path, tmp_path, resolution=(32, 32), backend="raster", workers=1, **kwargs)
-    assert not any(tmp_path.iterdir())
+        render(path, tmp_path / "out", resolution=(32, 32), backend="raster", workers=1, **kwargs)
+    assert not (tmp_path / "out").exists()
 
 
 def test_missing_stage_and_unwritable_output(shot, tmp_path):
@@ -282,4 +282,4 @@ def test_unreadable_stage_and_missing_audio_fail_before_any_frame(shot, tmp_path
     out = tmp_path / "b"
     with pytest.raises(DifaceError, match="mute.wav"):
         render(path, out, resolution=(32, 32), backend="raster", movie=True, workers=1)
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()
