@@ -72,10 +72,10 @@ def fitted_fov_y(tan_half_h: float, tan_half_v: float, aspect: float) -> float:
 
 def frame_bounds(lo: np.ndarray, hi: np.ndarray, aspect: float, *, up_axis: str = "Y",
                  fov_y: float = 30.0, yaw_deg: float = 20.0, pitch_deg: float = 8.0,
-                 margin: float = 1.08) -> ViewCamera:
+                 margin: float = 0.95) -> ViewCamera:
     """Automatic framing: a front view of the box [lo, hi] turned a little to 3/4 and looking
-    slightly down, at the nearest distance where all eight corners of the box fit the frame
-    with `margin` to spare.
+    slightly down, at the distance where the eight corners of the box fit the frame scaled by
+    `margin` (below 1: a head is rounder than its box, its corners are empty space).
 
     "Front" is +Z for a Y-up stage and -Y for a Z-up stage (the usual facing of a character)."""
     lo, hi = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
