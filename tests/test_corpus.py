@@ -157,3 +157,12 @@ def test_demo_line_regenerates_bit_for_bit(tmp_path):
     make_demo_clip(tmp_path)
     for name in ("line.wav", "line.json", "line.txt"):
         assert (tmp_path / name).read_bytes() == (DEMO / name).read_bytes()
+
+
+def test_stats_of_the_sample_report_closures_and_durations():
+    from difface_usd.corpus.stats import corpus_stats
+
+    stats = corpus_stats(SAMPLE)
+    assert stats["summary"]["clips"] == 2 and stats["bytes_on_disk"] > 100_000
+    assert stats["closure"]["train"]["mean_pbm_closure_rate"] == 1.0
+    assert stats["closure"]["test"]["median_max_aperture_mm"] > 5.0

@@ -52,3 +52,12 @@ def demo_clip(out) -> None:
 
     info = make_demo_clip(out)
     click.echo(f"{out}/line.wav: {info['duration']:.2f} s, {len(info['phonemes'])} phones, voice {info['voice']}")
+
+
+@command.command("stats")
+@click.option("--data", required=True, type=click.Path(exists=True, file_okay=False), help="A built corpus folder.")
+def stats(data) -> None:
+    """Print size, durations, timing agreement and ground-truth lip closures of a corpus (JSON)."""
+    from difface_usd.corpus.stats import corpus_stats
+
+    click.echo(json.dumps(corpus_stats(data), indent=1, sort_keys=True))

@@ -1,0 +1,36 @@
+"""Figures about a built corpus: size, duration per split, timing agreement, ground-truth closures."""
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from difface_usd.assets import default_head
+from difface_usd.corpus.format import read_clip_motion, read_manifest
+from difface_usd.metrics import bilabial_closure_rate, lip_aperture
+
+
+def corpus_stats(root: str | Path) -> dict:
+    root = Path(root)
+    manifest = read_manifest(root)
+    head = default_head()
+    basis = head.basis().reshape(len(head.blendshapes), -1)
+    upper, lower = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
+    out = {"summary": manifest["summary"], "bytes_on_disk": sum(p.stat().st_size for p in root.rglob("*") if p.is_file()),
+           "augmentation": dict(Counter(c["augmentation"]["kind"] for c in manifest["clips"])),
+           "timing_source": dict(Counter(c["timing_source"] for c in manifest["clips"])),
+           "closure": {}}
+    per_split: dict[str, list[float]] = {}
+    max_aperture: dict[str, list[float]] = {}
+    for clip in manifest["clips"]:
+        motion = read_clip_motion(root / clip["motion"])
+        verts = ((motion["weights"] @ basis).reshape(len(motion["weights"]), -1, 3) + head.points)
+        rate = bilabial_closure_rate(verts, upper, lower, motion["phones"], float(motion["fps"]))
+        if np.isfinite(rate):
+            per_split.setdefault(clip["split"], []).append(rate)
+        max_aperture.setdefault(clip["split"], []).append(float(lip_aperture(verts, upper, lower).max()))
+    for split, rates in sorted(per_split.items()):
+        out["closure"][split] = {"clips": len(rates), "mean_pbm_closure_rate": round(float(np.mean(rates)), 4),
+                                 "median_max_aperture_mm": round(float(np.median(max_aperture[split])), 2)}
+    return out
