@@ -283,3 +283,19 @@ def test_unreadable_stage_and_missing_audio_fail_before_any_frame(shot, tmp_path
     with pytest.raises(DifaceError, match="mute.wav"):
         render(path, out, resolution=(32, 32), backend="raster", movie=True, workers=1)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("interpolation, values, expected_vertex0", [
+    ("constant", [(0.2, 0.4, 0.6)], (0.2, 0.4, 0.6)),
+    ("uniform", [(1, 0, 0), (0, 0, 0), (0, 1, 0), (0, 0, 0), (0, 0, 1), (0, 0, 0)], (1 / 3, 1 / 3, 1 / 3)),
+    ("vertex", [(i / 8, 0, 0) for i in range(8)], (0, 0, 0)),
+])
+def test_display_color_interpolations_become_vertex_colours(tmp_path, interpolation, values, expected_vertex0):
+    path = tmp_path / "cube.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    cube = _cube(stage, "/Cube", (0, 0, 0), 1.0)
+    cube.CreateDisplayColorPrimvar(interpolation).Set(values)
+    stage.GetRootLayer().Save()
+    (mesh,) = Shot(path).meshes(0)
+    assert len(mesh.triangles) == 12                       # 6 quads, fan-triangulated
+    assert np.allclose(mesh.colors[0], expected_vertex0)   # vertex 0 touches faces 0, 2 and 4
