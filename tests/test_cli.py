@@ -4,8 +4,9 @@ import os
 import subprocess
 import sys
 
+import pytest
 from click.testing import CliRunner
-from pxr import Sdf
+from pxr import Sdf, Usd
 
 from difface_cli.main import cli
 from difface_usd.errors import TopologyError
@@ -110,3 +111,27 @@ def test_synth_failure_leaves_nothing(tmp_path, tiny_model):
     run = CliRunner().invoke(cli, ["synth", str(wav), "-o", str(tmp_path / "take.usda"), "--model", str(tiny_model)])
     assert isinstance(run.exception, TopologyError) and "/Shot/Head/Face" in str(run.exception)
     assert digest_files(tmp_path) == before
+
+
+def test_demo_on_the_default_head(tmp_path):
+    """`difface demo` end to end (no render): needs a model of the default head's size, trained here."""
+    from difface_cli.commands.demo import demo_audio
+    from difface_usd.assets import default_head
+    from difface_usd.engine.training import TrainConfig, train
+    from helpers_engine import make_dataset
+
+    if not demo_audio().is_file():
+        pytest.skip("the bundled demo clip is not in this checkout")
+    clips = make_dataset(n_clips=3, n_vertices=len(default_head().points), seconds=1.5)
+    for part in ("face", "head"):
+        train(clips, tmp_path / "model", TrainConfig(part=part, steps=10, batch_size=2, window=30, channels=[8, 16],
+                                                     encoder="logmel", diffusion_steps=20, sampler="ddim",
+                                                     sample_steps=3, val_every=10_000, save_every=10_000),
+              progress=False)
+    run = CliRunner().invoke(cli, ["demo", "--out", str(tmp_path / "demo"), "--model", str(tmp_path / "model"),
+                                   "--no-render", "--json"])
+    assert run.exit_code == 0, run.output
+    report = json.loads(run.output)
+    assert report["process"]["samples"] == 3 and report["preview"] is None
+    stage = Usd.Stage.Open(report["shot"])
+    assert stage.GetPrimAtPath("/Shot/Head").GetVariantSet("diffaceSample").GetVariantNames() == ["sample0", "sample1", "sample2"]

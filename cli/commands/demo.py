@@ -25,9 +25,9 @@ def _render(shot: Path, out: Path, quiet: bool) -> dict | None:
         from hydra_preview import render
     except ImportError:
         return None
-    with step_progress(not quiet) as progress:
+    with step_progress(not quiet, verb="rendering") as progress:
         report = render(str(shot), str(out), variants="all", movie=True,
-                        progress=(lambda done, total: progress("preview", done, total)) if progress else None)
+                        progress=(lambda done, total: progress(shot.name, done, total)) if progress else None)
     return {"backend": report.backend, "frames": len(report.frames), "exrs": len(report.exrs),
             "proxies": report.proxies[:1], "movies": report.movies, "contactSheets": report.contact_sheets,
             "seconds": round(report.seconds, 3), "folder": str(out)}

@@ -26,8 +26,8 @@ def sampling_options(func):
 
 
 @contextmanager
-def step_progress(enabled: bool):
-    """A ``progress(prim, done, total)`` callback drawing one rich bar per prim (None when quiet)."""
+def step_progress(enabled: bool, verb: str = "denoising"):
+    """A ``progress(what, done, total)`` callback drawing one rich bar per ``what`` (None when quiet)."""
     if not enabled:
         yield None
         return
@@ -38,7 +38,7 @@ def step_progress(enabled: bool):
                   transient=False) as bar:
         def report(prim: str, done: int, total: int) -> None:
             if prim not in tasks:
-                tasks[prim] = bar.add_task(f"denoising {prim}", total=total)
+                tasks[prim] = bar.add_task(f"{verb} {prim}", total=total)
             bar.update(tasks[prim], completed=done, total=total)
 
         yield report
