@@ -299,3 +299,19 @@ def test_display_color_interpolations_become_vertex_colours(tmp_path, interpolat
     (mesh,) = Shot(path).meshes(0)
     assert len(mesh.triangles) == 12                       # 6 quads, fan-triangulated
     assert np.allclose(mesh.colors[0], expected_vertex0)   # vertex 0 touches faces 0, 2 and 4
+
+
+@pytest.mark.parametrize("up_axis, front_axis, front_sign", [("Y", 2, 1), ("Z", 1, -1)])
+def test_auto_framing_looks_at_the_front_and_fits_the_box(up_axis, front_axis, front_sign):
+    from hydra_preview.camera import frame_bounds
+
+    lo, hi = np.array([-0.1, 0.5, -0.1]), np.array([0.1, 0.8, 0.15])
+    cam = frame_bounds(lo, hi, 4 / 3, up_axis=up_axis)
+    center = (lo + hi) / 2
+    assert np.sign(cam.eye[front_axis] - center[front_axis]) == front_sign      # in front of the face
+    assert np.allclose(cam.forward, (center - cam.eye) / np.linalg.norm(center - cam.eye))
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    xy, depth = cam.to_pixels(cam.to_view(corners), 400, 300)
+    assert np.all(depth > cam.near) and np.all(depth < cam.far)
+    assert xy[:, 0].min() > -0.1 * 400 and xy[:, 0].max() < 1.1 * 400   # corners at most just outside
+    assert xy[:, 1].min() > -0.1 * 300 and xy[:, 1].max() < 1.1 * 300
