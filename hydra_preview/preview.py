@@ -169,10 +169,19 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]
     return written
 
 
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def _init_worker(threads: int) -> None:
+    # Mesa's llvmpipe starts one raster thread per core in every process; with one worker per
+    # core that oversubscribes the machine, so give each worker its share (unless the user chose).
+    os.environ.setdefault("LP_NUM_THREADS", str(threads))
+
+
 def _worker_count(workers: int | None, n_frames: int, n_jobs: int) -> int:
     if workers is None:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        workers = min(cores, -(-n_frames // FRAMES_PER_WORKER))
+        workers = min(_cores(), -(-n_frames // FRAMES_PER_WORKER))
     return max(1, min(workers, n_jobs))
 
 
@@ -187,7 +196,9 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
                 progress(done, total)
         return results
     # spawn, not fork: pxr and VTK hold threads and GL state that must not be forked.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    cores = _cores()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                             initargs=(max(1, cores // workers),)) as pool:
         futures = [pool.submit(_render_job, job) for job in jobs]
         for future in as_completed(futures):
             part = future.result()

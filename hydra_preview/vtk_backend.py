@@ -156,30 +156,33 @@ class VtkRenderer:
 
         window = self.plotter.render_window
         window.Render()
-        rgba = self._read_rgba()
+        color = self._read_rgb8()
         depth = self._read_depth(camera)
         for path in seen:
             self._actors[path].show(False)
         window.Render()
-        encoded = self._read_rgba()[..., :3]
+        encoded = self._read_rgb8()
         for path in seen:
             self._actors[path].show(True)
 
         covered = np.isfinite(depth)
+        rgba = np.zeros((h, w, 4), np.float32)
+        rgba[covered, :3] = color[covered] * np.float32(1 / 255)   # the framebuffer holds 8 bits
+        rgba[..., 3] = covered
         normal = np.zeros((h, w, 3), np.float32)
-        n = encoded[covered] * 2.0 - 1.0
+        n = encoded[covered] * np.float32(2 / 255) - 1.0
         normal[covered] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-6)
-        rgba[..., 3] = covered       # the background is cleared to black: RGB is already premultiplied
         return Frame(rgba, depth, normal)
 
-    def _read_rgba(self) -> np.ndarray:
+    def _read_rgb8(self) -> np.ndarray:
+        """The back buffer's RGB, rows top to bottom, uint8 [H, W, 3]."""
         import vtk
         from vtkmodules.util.numpy_support import vtk_to_numpy
 
         w, h = self.width, self.height
-        arr = vtk.vtkFloatArray()
-        self.plotter.render_window.GetRGBAPixelData(0, 0, w - 1, h - 1, 0, arr)
-        return np.ascontiguousarray(vtk_to_numpy(arr).reshape(h, w, 4)[::-1])
+        arr = vtk.vtkUnsignedCharArray()
+        self.plotter.render_window.GetPixelData(0, 0, w - 1, h - 1, 0, arr, 0)
+        return np.ascontiguousarray(vtk_to_numpy(arr).reshape(h, w, 3)[::-1])
 
     def _read_depth(self, camera: ViewCamera) -> np.ndarray:
         import vtk
