@@ -84,13 +84,16 @@ def trained_models() -> str:
     from difface_usd.engine.training import TrainConfig, train
 
     if "dir" not in _TRAINED:
+        previous = torch.get_num_threads()
+        torch.set_num_threads(1)   # may run from a module-scoped fixture, before `one_thread`
         out = tempfile.mkdtemp(prefix="difface-engine-models-")
-        clips = make_dataset(12, seconds=3.0)
+        clips = make_dataset(16, seconds=3.0)
         common = dict(encoder="logmel", sampler="ddim", sample_steps=25, val_every=100)
         train(clips, out, TrainConfig("face", steps=300, batch_size=16, channels=[32, 32, 32], **common),
               progress=False)
-        train(clips, out, TrainConfig("head", steps=400, batch_size=8, window=64, lr=1e-3,
+        train(clips, out, TrainConfig("head", steps=1500, batch_size=8, window=64, lr=1e-3,
                                       channels=[32, 32, 32], **common), progress=False)
+        torch.set_num_threads(previous)
         _TRAINED["dir"] = out
     return _TRAINED["dir"]
 

@@ -157,13 +157,14 @@ def draw_batch(clips: list[PreparedClip], window: int, batch: int, gen: torch.Ge
 
 
 def random_head_masks(batch: int, n: int, gen: torch.Generator) -> torch.Tensor:
-    """Per sample one of: no mask, sparse keyframes, an in-between gap, extrapolation (known prefix
-    or suffix). True = known."""
+    """Per sample one of: no mask (20%), sparse keyframes (40%: the hardest case, so the most
+    frequent), an in-between gap (20%), extrapolation from a known prefix or suffix (20%).
+    True = known."""
     masks = torch.zeros(batch, n, dtype=torch.bool)
-    kinds = torch.randint(4, (batch,), generator=gen).tolist()
+    kinds = torch.multinomial(torch.tensor([0.2, 0.4, 0.2, 0.2]), batch, replacement=True, generator=gen).tolist()
     for b, kind in enumerate(kinds):
         if kind == 1:
-            k = int(torch.randint(1, max(2, n // 20 + 1), (1,), generator=gen))
+            k = int(torch.randint(1, max(2, n // 8 + 1), (1,), generator=gen))
             masks[b, torch.randperm(n, generator=gen)[:k]] = True
         elif kind == 2:
             gap = int(torch.randint(max(1, n // 8), max(2, 3 * n // 4), (1,), generator=gen))
