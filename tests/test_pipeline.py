@@ -285,3 +285,36 @@ def test_usdz_stage_processes_but_cannot_be_attached_into(tmp_path, tiny_model):
     summary = _process(package, tiny_model)
     assert summary.output == str(tmp_path / "shot.difface.usdc") and summary.frames["/Shot/Head/Face"]["count"] == 24
     assert digest_files(tmp_path)["shot.usdz"] == before["shot.usdz"]
+
+
+def test_head_only_target_appends_to_existing_ops(tmp_path, tiny_model):
+    """A lone DiffaceHeadAPI prim with its own translate: the result keeps that op and turns about the pivot."""
+    from helpers_usd import write_wav
+
+    write_wav(tmp_path / "line.wav", 1.0)
+    stage = Usd.Stage.CreateNew(str(tmp_path / "asset.usda"))
+    head = UsdGeom.Xform.Define(stage, "/Rig")
+    head.AddTranslateOp().Set(Gf.Vec3d(0, 1.6, 0))
+    head.GetPrim().ApplyAPI("DiffaceHeadAPI")
+    head.GetPrim().GetAttribute("difface:pivot").Set(Gf.Vec3f(0, 0.1, 0))
+    stage.SetDefaultPrim(head.GetPrim())
+    stage.Save()
+    shot = Usd.Stage.CreateNew(str(tmp_path / "shot.usda"))
+    shot.SetTimeCodesPerSecond(24)
+    shot.DefinePrim("/Rig").GetReferences().AddReference("./asset.usda")
+    audio = shot.DefinePrim("/Audio", "SpatialAudio")
+    audio.CreateAttribute("filePath", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath("./line.wav"))
+    shot.GetPrimAtPath("/Rig").CreateRelationship("difface:audio").SetTargets(["/Audio"])
+    shot.Save()
+    summary = _process(tmp_path / "shot.usda", tiny_model, attach=True)
+    assert summary.prims == ["/Rig"] and summary.frames["/Rig"]["count"] == 24
+    composed = Usd.Stage.Open(str(tmp_path / "shot.usda"))
+    rig = UsdGeom.Xformable(composed.GetPrimAtPath("/Rig"))
+    assert [op.GetOpName() for op in rig.GetOrderedXformOps()] == [
+        "xformOp:translate", "xformOp:translate:diffacePivot", "xformOp:orient:difface",
+        "!invert!xformOp:translate:diffacePivot"]
+    # Turning about the pivot: the pivot point itself stays where the asset's translate put it.
+    for t in (0, 12, 23):
+        m = rig.ComputeLocalToWorldTransform(t)
+        np.testing.assert_allclose(m.Transform(Gf.Vec3d(0, 0.1, 0)), (0, 1.7, 0), atol=1e-6)
+    assert not np.allclose(np.array(rig.ComputeLocalToWorldTransform(0)), np.array(rig.ComputeLocalToWorldTransform(23)))

@@ -56,3 +56,12 @@ def test_every_property_documented():
         assert cls.documentation, cls.name
         for prop in cls.properties:
             assert prop.documentation, f"{cls.name}.{prop.name}"
+
+
+def test_late_registration_is_reported_not_silent():
+    code = ("import warnings; warnings.simplefilter('error')\n"
+            "from pxr import Usd; Usd.SchemaRegistry()\n"
+            "try:\n    import difface_usd.stage\nexcept RuntimeWarning as w:\n    print('warned:', w)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env={
+        k: v for k, v in __import__("os").environ.items() if k != "PXR_PLUGINPATH_NAME"}).stdout
+    assert out.startswith("warned: the difface schemas are not registered")

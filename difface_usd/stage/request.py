@@ -11,7 +11,7 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
 from difface_usd.errors import ModelError, StageError, TopologyError
-from difface_usd.stage import names
+from difface_usd.stage import LATE_REGISTRATION, names, schemas_registered
 from difface_usd.stage.audio import ShotAudio, anchored_asset_path, read_shot_audio, spatial_audio
 from difface_usd.stage.timing import Shot, shot_for_duration
 
@@ -191,6 +191,8 @@ def find_targets(stage: Usd.Stage, only: list[str] | None = None, **overrides) -
     faces, heads, problems = api_prims(stage)
     if problems:
         raise StageError(problems[0])
+    if not faces and not heads and not schemas_registered():
+        raise StageError(f"{stage.GetRootLayer().identifier}: {LATE_REGISTRATION}")
     pairs = target_prims(faces, heads)
     if only:
         wanted = set()
