@@ -10,24 +10,21 @@ import json
 import os
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from difface_usd import __version__
-from difface_usd.errors import OutputError, StageError, TopologyError
+from difface_usd.errors import StageError, TopologyError
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
-from difface_usd.stage.layers import (attach_sublayer, check_attachable, provenance, read_provenance,
-                                      shadowing_opinions)
+from difface_usd.stage.layers import attach_sublayer, check_attachable, read_provenance, shadowing_opinions
+from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
+                                      stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.writer import TargetResult, write_result_layer
-
-USD_SUFFIXES = (".usdc", ".usda", ".usd")
-
 
 @dataclass
 class Plan:
@@ -67,62 +64,11 @@ class Summary:
                 "attachedTo": self.attached_to, "warnings": self.warnings, "timings": self.timings}
 
 
-def _applied_edits(stage, exclude: str | None) -> set[str]:
-    """Edit keys already applied by result layers in the stack (other than ``exclude``)."""
-    applied = set()
-    for layer in stage.GetLayerStack(includeSessionLayers=False):
-        if exclude and layer.realPath and os.path.realpath(layer.realPath) == os.path.realpath(exclude):
-            continue
-        applied.update(str(k) for k in (provenance(layer) or {}).get("appliedEdits", []))
-    return applied
-
-
-def _target_prims(stage, target: Target):
-    return [stage.GetPrimAtPath(p) for p in target.prims]
-
-
-def _n_vertices(target: Target) -> int | None:
-    return len(target.face.rest) if target.face is not None else None
-
-
-def _default_output(stage, targets: list[Target]) -> str:
-    root = Path(stage.GetRootLayer().realPath)
-    base = root.with_name(f"{root.stem}.difface.usdc")
-    applied = _applied_edits(stage, exclude=str(base))
-    pending = sorted({e.name for t in targets
-                      for e in read_edits(_target_prims(stage, t), t.shot, _n_vertices(t), applied)})
-    return str(base if not pending else root.with_name(f"{root.stem}.difface.{'_'.join(pending)}.usdc"))
-
-
-def choose_output(stage, targets: list[Target], output: str | None) -> str:
-    authored = [t.settings.output_layer for t in targets if t.settings.output_layer]
-    path = output or (authored[0] if authored else None) or _default_output(stage, targets)
-    path = os.path.abspath(path)
-    if Path(path).suffix not in USD_SUFFIXES:
-        raise OutputError(f"{path}: result layers must be {', '.join(USD_SUFFIXES)} files")
-    return path
-
-
-def _check_output(stage, output: str) -> None:
-    """Refuse to overwrite anything that is not one of our result layers; fail before sampling."""
-    real = os.path.realpath(output)
-    for layer in stage.GetUsedLayers():
-        if layer.realPath and os.path.realpath(layer.realPath) == real and provenance(layer) is None:
-            raise OutputError(f"{output}: is a source layer of {stage.GetRootLayer().realPath}; refusing to write it")
-    if os.path.exists(output) and read_provenance(output) is None:
-        raise OutputError(f"{output}: exists and is not a difface result layer; refusing to overwrite it")
-    folder = os.path.dirname(output)
-    if not os.path.isdir(folder):
-        raise OutputError(f"{output}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK):
-        raise OutputError(f"{output}: folder {folder} is not writable")
-
-
 def plan_edits(stage, targets: list[Target], output: str) -> list[Plan]:
-    applied = _applied_edits(stage, exclude=output)
+    applied = applied_edits(stage, exclude=output)
     plans = []
     for target in targets:
-        edits = read_edits(_target_prims(stage, target), target.shot, _n_vertices(target), applied)
+        edits = read_edits(target_prim_objects(stage, target), target.shot, n_vertices(target), applied)
         plan = Plan(target, edits)
         if edits and target.face is not None:
             plan.face = plan_part(edits, "face", target.shot,
@@ -234,20 +180,45 @@ def written_properties(plans: list[Plan]) -> list[str]:
     return props
 
 
-def _stronger_layers(stage, target_layer) -> list:
-    """Layers whose opinions beat a sublayer inserted at the top of ``target_layer``."""
-    root = stage.GetRootLayer()
-    return [target_layer] if target_layer is root else [root, target_layer]
+def read_plans(stage, prims: list[str] | None, output: str | None, overrides: dict) -> tuple[list[Plan], str]:
+    """The targets and their edits, read with the output layer muted, and the output path."""
+    targets = find_targets(stage, prims, **overrides)
+    out = choose_output(stage, targets, output)
+    check_output(stage, out)
+    used = [layer for layer in stage.GetUsedLayers() if same_file(layer, out)]
+    if used:
+        # Read the stage as it is without this result: the rerun and the edits see the same inputs.
+        stage.MuteLayer(used[0].identifier)
+        targets = find_targets(stage, prims, **overrides)
+    return plan_edits(stage, targets, out), out
 
 
-def _attach_layer(stage, attach_to: str | None):
-    if attach_to is None:
-        return stage.GetRootLayer()
-    want = os.path.realpath(attach_to)
-    for layer in stage.GetLayerStack(includeSessionLayers=False):
-        if layer.realPath and os.path.realpath(layer.realPath) == want:
-            return layer
-    raise OutputError(f"{attach_to}: not a layer of {stage.GetRootLayer().realPath}'s layer stack")
+def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
+    """Each distinct model once (keyed by its path, "" = shipped), topology checked; and their hashes."""
+    from difface_usd.engine.api import load_models
+
+    loaded = {}
+    for plan in plans:
+        key = plan.target.settings.model or ""
+        if key not in loaded:
+            loaded[key] = load_models(plan.target.settings.model)
+        check_topology(plan.target, loaded[key].face if plan.target.face else None)
+    hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
+    return loaded, hashes
+
+
+def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict) -> dict:
+    """customLayerData["difface"] of a result: the first target's settings, every target's engine record."""
+    first = plans[0].target.settings
+    return {
+        "toolVersion": __version__, "requestHash": request, "modelHash": model_hashes[first.model or ""],
+        "seed": first.seed, "samples": first.samples, "sampler": first.sampler or "default",
+        "steps": first.steps or 0, "guidance": -1.0 if first.guidance is None else first.guidance,
+        "audioHash": plans[0].target.audio.sha256 if plans[0].target.audio else "",
+        "stage": stage.GetRootLayer().realPath,
+        "appliedEdits": [e.key for p in plans for e in p.edits],
+        "targets": engine,
+    }
 
 
 def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = None, output: str | None = None,
@@ -259,92 +230,57 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
 
     Flags override the authored values for this run only. ``progress(prim, done, total)`` reports
     denoising steps. The stage's own layers are never written, except the root (or ``attach_to``)
-    layer when attaching.
+    layer when attaching. Every check runs before the first sampling step.
     """
     timings = {}
     clock = time.perf_counter()
     stage = open_stage(stage_path)
     overrides = dict(model=model and os.path.abspath(model), samples=samples, seed=seed, steps=steps,
                      sampler=sampler, guidance=guidance)
-    targets = find_targets(stage, prims, **overrides)
-    out = choose_output(stage, targets, output)
-    _check_output(stage, out)
-    if any(os.path.realpath(l.realPath) == os.path.realpath(out) for l in stage.GetUsedLayers() if l.realPath):
-        # Read the stage as it is without this result: the rerun and the edits see the same inputs.
-        stage.MuteLayer(_layer_identifier(stage, out))
-        targets = find_targets(stage, prims, **overrides)
-    plans = plan_edits(stage, targets, out)
+    plans, out = read_plans(stage, prims, output, overrides)
     timings["read"] = time.perf_counter() - clock
 
-    from difface_usd.engine.api import load_models
-
     clock = time.perf_counter()
-    loaded = {}
-    for plan in plans:
-        key = plan.target.settings.model or ""
-        if key not in loaded:
-            loaded[key] = load_models(plan.target.settings.model)
-        check_topology(plan.target, loaded[key].face if plan.target.face else None)
-    model_hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
-    req = request_hash(plans, model_hashes)
+    loaded, model_hashes = load_checked_models(plans)
+    request = request_hash(plans, model_hashes)
     timings["load"] = time.perf_counter() - clock
 
     will_attach = attach or attach_to is not None
-    target_layer = _attach_layer(stage, attach_to)
+    target_layer = attach_layer(stage, attach_to)
     if will_attach:
         check_attachable(target_layer)
-    shadowed = shadowing_opinions(_stronger_layers(stage, target_layer), written_properties(plans))
+    shadowed = shadowing_opinions(stronger_layers(stage, target_layer), written_properties(plans))
     if shadowed and will_attach:
         raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "
                          "could not override it; author the mesh/head in a referenced asset or a sublayer")
 
     previous = read_provenance(out)
-    written = force or previous is None or previous.get("requestHash") != req
-    target_info = {}
+    written = force or previous is None or previous.get("requestHash") != request
     if written:
         clock = time.perf_counter()
-        results = []
+        results, engine = [], {}
         for plan in plans:
-            report = (lambda d, n, p=plan.target.driver: progress(p, d, n)) if progress else None
+            driver = plan.target.driver
+            report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
             result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
             results.append(result)
-            target_info[plan.target.driver] = {"prims": plan.target.prims, "engine": engine_prov}
+            engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
-        first = plans[0].target
-        prov = {
-            "toolVersion": __version__, "requestHash": req,
-            "modelHash": model_hashes[first.settings.model or ""],
-            "seed": first.settings.seed, "samples": first.settings.samples,
-            "sampler": first.settings.sampler or "default", "steps": first.settings.steps or 0,
-            "guidance": -1.0 if first.settings.guidance is None else first.settings.guidance,
-            "audioHash": first.audio.sha256 if first.audio else "",
-            "stage": stage.GetRootLayer().realPath,
-            "appliedEdits": [e.key for p in plans for e in p.edits],
-            "targets": target_info,
-        }
-        write_result_layer(out, results, stage.GetTimeCodesPerSecond(), prov)
+        write_result_layer(out, results, stage.GetTimeCodesPerSecond(),
+                           layer_provenance(stage, plans, request, model_hashes, engine))
         timings["write"] = time.perf_counter() - clock
 
-    attached_to = None
     if will_attach:
         attach_sublayer(target_layer, out)
-        attached_to = target_layer.realPath
-    frames = {p.target.driver: {"start": p.target.shot.start, "end": p.target.shot.end,
-                                "count": p.target.shot.n_frames, "timeCodesPerSecond": p.target.shot.tcps}
-              for p in plans}
-    return Summary(stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=req,
-                   prims=[p for plan in plans for p in plan.target.prims], frames=frames,
-                   samples=max(p.target.settings.samples for p in plans),
-                   edits=[f"{e.prim}:{e.name}" for p in plans for e in p.edits],
-                   attached_to=attached_to,
-                   warnings=[f"{s}: the result cannot override it from a sublayer" for s in shadowed],
-                   timings={k: round(v, 4) for k, v in timings.items()})
-
-
-def _layer_identifier(stage, path: str) -> str:
-    real = os.path.realpath(path)
-    for layer in stage.GetUsedLayers():
-        if layer.realPath and os.path.realpath(layer.realPath) == real:
-            return layer.identifier
-    return path
+    shots = {p.target.driver: p.target.shot for p in plans}
+    return Summary(
+        stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=request,
+        prims=[p for plan in plans for p in plan.target.prims],
+        frames={d: {"start": s.start, "end": s.end, "count": s.n_frames, "timeCodesPerSecond": s.tcps}
+                for d, s in shots.items()},
+        samples=max(p.target.settings.samples for p in plans),
+        edits=[f"{e.prim}:{e.name}" for p in plans for e in p.edits],
+        attached_to=target_layer.realPath if will_attach else None,
+        warnings=[f"{s}: the result cannot override it from a sublayer" for s in shadowed],
+        timings={k: round(v, 4) for k, v in timings.items()})

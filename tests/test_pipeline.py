@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom
 
-import difface_usd.stage  # noqa: F401
 from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
 from helpers_usd import composed_points, digest_files, tiny_model, tiny_shot  # noqa: F401

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 from pxr import Sdf, Usd, UsdGeom, UsdMedia, UsdUtils
 
-import difface_usd.stage  # noqa: F401
 from difface_usd.errors import AudioError, EditError, OutputError, StageError
 from difface_usd.stage.audio import read_shot_audio
 from difface_usd.stage.edits import read_edits

@@ -1,0 +1,83 @@
+"""Where a result layer goes: choosing the path, refusing to clobber, where it can be attached."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from pxr import Sdf, Usd
+
+from difface_usd.errors import OutputError
+from difface_usd.stage.edits import read_edits
+from difface_usd.stage.layers import provenance, read_provenance
+from difface_usd.stage.request import Target
+
+USD_SUFFIXES = (".usdc", ".usda", ".usd")
+
+
+def same_file(layer: Sdf.Layer, path: str) -> bool:
+    return bool(layer.realPath) and os.path.realpath(layer.realPath) == os.path.realpath(path)
+
+
+def applied_edits(stage: Usd.Stage, exclude: str | None) -> set[str]:
+    """Edit keys already applied by result layers in the stack (other than ``exclude``)."""
+    applied = set()
+    for layer in stage.GetLayerStack(includeSessionLayers=False):
+        if exclude and same_file(layer, exclude):
+            continue
+        applied.update(str(k) for k in (provenance(layer) or {}).get("appliedEdits", []))
+    return applied
+
+
+def target_prim_objects(stage, target: Target):
+    return [stage.GetPrimAtPath(p) for p in target.prims]
+
+
+def n_vertices(target: Target) -> int | None:
+    return len(target.face.rest) if target.face is not None else None
+
+
+def default_output(stage, targets: list[Target]) -> str:
+    root = Path(stage.GetRootLayer().realPath)
+    base = root.with_name(f"{root.stem}.difface.usdc")
+    applied = applied_edits(stage, exclude=str(base))
+    pending = sorted({e.name for t in targets
+                      for e in read_edits(target_prim_objects(stage, t), t.shot, n_vertices(t), applied)})
+    return str(base if not pending else root.with_name(f"{root.stem}.difface.{'_'.join(pending)}.usdc"))
+
+
+def choose_output(stage, targets: list[Target], output: str | None) -> str:
+    authored = [t.settings.output_layer for t in targets if t.settings.output_layer]
+    path = output or (authored[0] if authored else None) or default_output(stage, targets)
+    path = os.path.abspath(path)
+    if Path(path).suffix not in USD_SUFFIXES:
+        raise OutputError(f"{path}: result layers must be {', '.join(USD_SUFFIXES)} files")
+    return path
+
+
+def check_output(stage, output: str) -> None:
+    """Refuse to overwrite anything that is not one of our result layers; fail before sampling."""
+    for layer in stage.GetUsedLayers():
+        if same_file(layer, output) and provenance(layer) is None:
+            raise OutputError(f"{output}: is a source layer of {stage.GetRootLayer().realPath}; refusing to write it")
+    if os.path.exists(output) and read_provenance(output) is None:
+        raise OutputError(f"{output}: exists and is not a difface result layer; refusing to overwrite it")
+    folder = os.path.dirname(output)
+    if not os.path.isdir(folder):
+        raise OutputError(f"{output}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise OutputError(f"{output}: folder {folder} is not writable")
+
+
+def attach_layer(stage, attach_to: str | None):
+    if attach_to is None:
+        return stage.GetRootLayer()
+    for layer in stage.GetLayerStack(includeSessionLayers=False):
+        if same_file(layer, attach_to):
+            return layer
+    raise OutputError(f"{attach_to}: not a layer of {stage.GetRootLayer().realPath}'s layer stack")
+
+
+def stronger_layers(stage, target_layer) -> list:
+    """Layers whose opinions beat a sublayer inserted at the top of ``target_layer``."""
+    root = stage.GetRootLayer()
+    return [target_layer] if target_layer is root else [root, target_layer]
