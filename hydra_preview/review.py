@@ -128,14 +128,20 @@ def encode_movie(path: Path, frames, fps: float, size: tuple[int, int], audio_wa
         tmp.unlink(missing_ok=True)
 
 
+def movie_audio(path: Path, rate: int = 48000) -> np.ndarray | None:
+    """The movie's first audio stream decoded by ffmpeg to mono float32 at `rate`, or None."""
+    run = subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-i", str(path), "-map", "0:a:0",
+                          "-f", "s16le", "-ac", "1", "-ar", str(rate), "-"], capture_output=True)
+    if run.returncode != 0 or not run.stdout:
+        return None
+    return np.frombuffer(run.stdout, np.int16).astype(np.float32) / 32768.0
+
+
 def probe_movie(path: Path) -> dict:
     """What ffmpeg decodes from a movie: video frame count, and the audio's length in seconds
     (None without an audio stream), both counted from decoded data rather than headers."""
     import imageio_ffmpeg
 
     frames, _ = imageio_ffmpeg.count_frames_and_secs(str(path))
-    rate = 48000
-    run = subprocess.run([ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-i", str(path), "-map", "0:a:0",
-                          "-f", "s16le", "-ac", "1", "-ar", str(rate), "-"], capture_output=True)
-    audio = len(run.stdout) / 2 / rate if run.returncode == 0 and run.stdout else None
-    return {"frames": frames, "audio_seconds": audio}
+    audio = movie_audio(path)
+    return {"frames": frames, "audio_seconds": None if audio is None else len(audio) / 48000}

@@ -315,3 +315,33 @@ def test_auto_framing_looks_at_the_front_and_fits_the_box(up_axis, front_axis, f
     assert np.all(depth > cam.near) and np.all(depth < cam.far)
     assert xy[:, 0].min() > -0.1 * 400 and xy[:, 0].max() < 1.1 * 400   # corners at most just outside
     assert xy[:, 1].min() > -0.1 * 300 and xy[:, 1].max() < 1.1 * 300
+
+
+def test_movie_sound_is_in_sync_with_stage_time(tmp_path):
+    """Shot at frames 1001.., audio startTime 1001 and mediaOffset 0.5 s: a tone burst 1.25 s
+    into the WAV is heard at stage frame 1001 + (1.25 - 0.5) * 24 = 1019, i.e. 0.5 s into a
+    movie that starts at frame 1007."""
+    import soundfile
+    from pxr import UsdMedia
+
+    from hydra_preview.review import movie_audio
+
+    path = tmp_path / "sync.usda"
+    build_sample_stage(path, n_frames=24, start=1001)
+    rate = 48000
+    t = np.arange(2 * rate) / rate
+    wav = 0.001 * np.sin(2 * np.pi * 97 * t)
+    burst = (t >= 1.25) & (t < 1.5)
+    wav[burst] = 0.5 * np.sin(2 * np.pi * 440 * t[burst])
+    soundfile.write(str(tmp_path / "sync.wav"), wav.astype(np.float32), rate, subtype="PCM_16")
+    stage = Usd.Stage.Open(str(path))
+    dialog = UsdMedia.SpatialAudio(stage.GetPrimAtPath("/Dialog"))
+    dialog.GetMediaOffsetAttr().Set(0.5)
+    dialog.GetEndTimeAttr().Clear()
+    stage.GetRootLayer().Save()
+    report = render(path, tmp_path / "out", frames="1007:1024", resolution=(32, 32), backend="raster",
+                    movie=True, workers=1)
+    sound = movie_audio(report.movies[0])
+    onset = np.argmax(np.abs(sound) > 0.1) / rate
+    assert abs(onset - 0.5) < 0.01, onset
+    assert abs(len(sound) / rate - 18 / 24) < 0.03      # cut to the 18 rendered frames
