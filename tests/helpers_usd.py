@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 
+import difface_usd.stage  # noqa: F401  registers the schemas at collection, before any test touches the registry
 from helpers_engine import make_clip, make_dataset, make_template
 
 N_VERTICES = 40

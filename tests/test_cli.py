@@ -135,3 +135,13 @@ def test_demo_on_the_default_head(tmp_path):
     assert report["process"]["samples"] == 3 and report["preview"] is None
     stage = Usd.Stage.Open(report["shot"])
     assert stage.GetPrimAtPath("/Shot/Head").GetVariantSet("diffaceSample").GetVariantNames() == ["sample0", "sample1", "sample2"]
+
+
+def test_validate_and_env_stay_light(tmp_path):
+    """No torch for the commands a launcher or a pre-flight check runs."""
+    shot = tiny_shot(tmp_path)
+    code = ("import sys\nfrom click.testing import CliRunner\nfrom difface_cli.main import cli\n"
+            f"r1 = CliRunner().invoke(cli, ['validate', {str(shot)!r}])\nr2 = CliRunner().invoke(cli, ['env'])\n"
+            "print(r1.exit_code, r2.exit_code, 'torch' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.stdout.split() == ["0", "0", "False"], out.stdout + out.stderr

@@ -176,3 +176,17 @@ def test_written_files_get_normal_permissions(tmp_path):
     finally:
         os.umask(umask)
     assert (tmp_path / "r.usdc").stat().st_mode & 0o777 == 0o644
+
+
+def test_no_stage_module_imports_torch():
+    import pkgutil
+    import subprocess
+    import sys
+
+    import difface_usd.stage as stage_pkg
+
+    modules = [f"difface_usd.stage.{m.name}" for m in pkgutil.iter_modules(stage_pkg.__path__)]
+    code = "import sys\n" + "".join(f"import {m}\n" for m in modules) + "print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False" and len(modules) >= 10
