@@ -317,3 +317,15 @@ def test_head_only_target_appends_to_existing_ops(tmp_path, tiny_model):
         m = rig.ComputeLocalToWorldTransform(t)
         np.testing.assert_allclose(m.Transform(Gf.Vec3d(0, 0.1, 0)), (0, 1.7, 0), atol=1e-6)
     assert not np.allclose(np.array(rig.ComputeLocalToWorldTransform(0)), np.array(rig.ComputeLocalToWorldTransform(23)))
+
+
+def test_authored_output_layer_anchored_to_its_layer(tmp_path, tiny_model):
+    shot = tiny_shot(tmp_path / "shots", seconds=1.0)
+    layer = Sdf.Layer.FindOrOpen(str(shot))
+    face = layer.GetPrimAtPath("/Shot/Head/Face")
+    out = Sdf.AttributeSpec(face, "difface:outputLayer", Sdf.ValueTypeNames.Asset, Sdf.VariabilityUniform)
+    out.default = Sdf.AssetPath("../results/take1.usdc")
+    layer.Save()
+    (tmp_path / "results").mkdir()
+    summary = _process(shot, tiny_model)
+    assert summary.output == str(tmp_path / "results" / "take1.usdc") and os.path.isfile(summary.output)

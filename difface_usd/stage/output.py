@@ -36,7 +36,7 @@ def n_vertices(target: Target) -> int | None:
     return len(target.face.rest) if target.face is not None else None
 
 
-def default_output(stage, targets: list[Target]) -> str:
+def default_output(stage: Usd.Stage, targets: list[Target]) -> str:
     root = Path(stage.GetRootLayer().realPath)
     base = root.with_name(f"{root.stem}.difface.usdc")
     applied = applied_edits(stage, exclude=str(base))
@@ -45,16 +45,24 @@ def default_output(stage, targets: list[Target]) -> str:
     return str(base if not pending else root.with_name(f"{root.stem}.difface.{'_'.join(pending)}.usdc"))
 
 
-def choose_output(stage, targets: list[Target], output: str | None) -> str:
-    authored = [t.settings.output_layer for t in targets if t.settings.output_layer]
-    path = output or (authored[0] if authored else None) or default_output(stage, targets)
+def choose_output(stage: Usd.Stage, targets: list[Target], output: str | None) -> str:
+    """``output``, else the authored ``difface:outputLayer``, else the default beside the root layer.
+
+    One run writes one layer: targets authoring different output layers are processed separately
+    (``--prim``).
+    """
+    authored = {t.driver: t.settings.output_layer for t in targets if t.settings.output_layer}
+    if output is None and len(set(authored.values())) > 1:
+        raise OutputError(f"{', '.join(authored)}: author different difface:outputLayer values; process them "
+                          "one at a time with --prim, or give --output")
+    path = output or next(iter(authored.values()), None) or default_output(stage, targets)
     path = os.path.abspath(path)
     if Path(path).suffix not in USD_SUFFIXES:
         raise OutputError(f"{path}: result layers must be {', '.join(USD_SUFFIXES)} files")
     return path
 
 
-def check_output(stage, output: str) -> None:
+def check_output(stage: Usd.Stage, output: str) -> None:
     """Refuse to overwrite anything that is not one of our result layers; fail before sampling."""
     for layer in stage.GetUsedLayers():
         if same_file(layer, output) and provenance(layer) is None:
