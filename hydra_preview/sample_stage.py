@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import soundfile
 from pxr import Sdf, Usd, UsdGeom, UsdMedia, Vt
 
 from difface_usd.assets import default_head
+from difface_usd.stage.layers import atomic_export
 
 SKIN = (0.50, 0.30, 0.22)    # linear RGB albedos
 LIPS = (0.36, 0.12, 0.11)
@@ -90,7 +92,7 @@ def build_sample_stage(path: str | Path, *, n_frames: int = 24, fps: float = 24.
     path = Path(path)
     head = head or sample_head()
     jaw = talking_weights(n_frames, fps) if jaw is None else np.asarray(jaw, np.float32)
-    stage = Usd.Stage.CreateNew(str(path))
+    stage = Usd.Stage.CreateInMemory()
     stage.SetTimeCodesPerSecond(fps)
     stage.SetFramesPerSecond(fps)
     stage.SetStartTimeCode(start)
@@ -106,7 +108,9 @@ def build_sample_stage(path: str | Path, *, n_frames: int = 24, fps: float = 24.
         face.GetExtentAttr().Set(UsdGeom.Mesh.ComputeExtent(pts), start + i)
     if audio:
         wav = path.with_suffix(".wav")
-        soundfile.write(str(wav), speech_like_audio(jaw, fps), 48000, subtype="PCM_16")
+        tmp = wav.with_name(f".{wav.stem}.{os.getpid()}.tmp.wav")
+        soundfile.write(str(tmp), speech_like_audio(jaw, fps), 48000, subtype="PCM_16")
+        os.replace(tmp, wav)
         dialog = UsdMedia.SpatialAudio.Define(stage, "/Dialog")
         dialog.CreateFilePathAttr(Sdf.AssetPath(f"./{wav.name}"))
         dialog.CreateAuralModeAttr(UsdMedia.Tokens.nonSpatial)
@@ -114,7 +118,7 @@ def build_sample_stage(path: str | Path, *, n_frames: int = 24, fps: float = 24.
         dialog.CreateStartTimeAttr(Sdf.TimeCode(start))
         dialog.CreateEndTimeAttr(Sdf.TimeCode(start + len(jaw)))  # stops playing as the last frame ends
         dialog.CreateMediaOffsetAttr(0.0)
-    stage.GetRootLayer().Save()
+    atomic_export(stage.GetRootLayer(), path)   # temporary file + rename; reloads a cached layer
     return head
 
 
