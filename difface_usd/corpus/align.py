@@ -15,12 +15,25 @@ def _words(text: str) -> str:
     return " ".join(re.findall(r"[a-z']+", text.lower()))
 
 
+# Beams tried in turn: the default prunes the path away for some low or fast espeak-ng voices
+# (about one clip in four); wider beams recover most of them at a few times the cost.
+BEAMS = ({}, {"beam": 1e-80, "wbeam": 1e-60}, {"beam": 1e-120, "wbeam": 1e-100, "pbeam": 1e-100})
+
+
 def force_align(audio_16k: np.ndarray, text: str) -> list[Phone] | None:
-    """Phones of ``text`` aligned to 16 kHz audio, or ``None`` when the decoder finds no path."""
+    """Phones of ``text`` aligned to 16 kHz audio, or ``None`` when no beam finds a path."""
+    raw = (np.clip(audio_16k, -1.0, 1.0) * 32767).astype("<i2").tobytes()
+    for beams in BEAMS:
+        phones = _align(raw, text, beams)
+        if phones:
+            return phones
+    return None
+
+
+def _align(raw: bytes, text: str, beams: dict) -> list[Phone] | None:
     from pocketsphinx import Decoder   # dataset-generation dependency only
 
-    raw = (np.clip(audio_16k, -1.0, 1.0) * 32767).astype("<i2").tobytes()
-    decoder = Decoder(samprate=16000, bestpath=False, loglevel="FATAL")
+    decoder = Decoder(samprate=16000, bestpath=False, loglevel="FATAL", **beams)
     decoder.set_align_text(_words(text))
     decoder.start_utt()
     decoder.process_raw(raw, full_utt=True)
