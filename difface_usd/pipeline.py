@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from difface_usd import __version__
-from difface_usd.errors import StageError, TopologyError
+from difface_usd.errors import OutputError, StageError, TopologyError
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
@@ -255,6 +255,10 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
                          "could not override it; author the mesh/head in a referenced asset or a sublayer")
 
     previous = read_provenance(out)
+    dropped = sorted(set((previous or {}).get("targets", {})) - {p.target.driver for p in plans})
+    if dropped:
+        raise OutputError(f"{out}: also holds the result of {', '.join(dropped)}, which this run would drop; "
+                          "give --output for a separate layer")
     written = force or previous is None or previous.get("requestHash") != request
     if written:
         clock = time.perf_counter()

@@ -271,6 +271,25 @@ def test_prim_filter_and_unknown_prim(tmp_path, tiny_model):
     assert _process(shot, tiny_model, prims=["/Shot/Head"]).prims == ["/Shot/Head/Face", "/Shot/Head"]
 
 
+def test_subset_run_does_not_drop_other_results(tmp_path, tiny_model):
+    """Two targets in one layer; rerunning one of them alone must not silently lose the other."""
+    shot = tiny_shot(tmp_path, seconds=1.0)
+    layer = Sdf.Layer.FindOrOpen(str(shot))
+    other = Sdf.PrimSpec(layer.GetPrimAtPath("/Shot"), "Other", Sdf.SpecifierDef, "Xform")
+    other.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceHeadAPI"]))
+    rel = Sdf.RelationshipSpec(other, "difface:audio", custom=False)
+    rel.targetPathList.explicitItems = [Sdf.Path("/Shot/Audio")]
+    layer.Save()
+    both = _process(shot, tiny_model)
+    assert both.prims == ["/Shot/Head/Face", "/Shot/Head", "/Shot/Other"]
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match="/Shot/Other, which this run would drop"):
+        _process(shot, tiny_model, prims=["/Shot/Head/Face"], seed=3)
+    assert digest_files(tmp_path) == before
+    alone = _process(shot, tiny_model, prims=["/Shot/Head/Face"], seed=3, output=str(tmp_path / "face_only.usdc"))
+    assert alone.written and alone.prims == ["/Shot/Head/Face", "/Shot/Head"]
+
+
 def test_usdz_stage_processes_but_cannot_be_attached_into(tmp_path, tiny_model):
     from pxr import UsdUtils
 
