@@ -215,10 +215,11 @@ def test_every_variant_renders_with_a_side_by_side_movie(tmp_path):
     assert path.read_bytes() == before                        # selections stay in the session layer
 
 
-def test_workers_give_bit_identical_frames(shot, tmp_path):
+@pytest.mark.parametrize("backend", ["raster", "vtk"])
+def test_workers_give_bit_identical_frames(shot, tmp_path, backend):
     path, _ = shot
-    one = render(path, tmp_path / "one", resolution=(64, 64), backend="raster", workers=1)
-    two = render(path, tmp_path / "two", resolution=(64, 64), backend="raster", workers=2)
+    one = render(path, tmp_path / "one", resolution=(64, 64), backend=backend, workers=1)
+    two = render(path, tmp_path / "two", resolution=(64, 64), backend=backend, workers=2)
     for a, b in zip(one.exrs + one.proxies, two.exrs + two.proxies):
         assert Path(a).read_bytes() == Path(b).read_bytes()
 
