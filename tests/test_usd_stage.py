@@ -190,3 +190,18 @@ def test_no_stage_module_imports_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False" and len(modules) >= 10
+
+
+def test_authored_model_resolves_or_names_the_path(tmp_path):
+    from difface_usd.errors import ModelError
+
+    shot = tiny_shot(tmp_path)
+    layer = Sdf.Layer.FindOrOpen(str(shot))
+    attr = Sdf.AttributeSpec(layer.GetPrimAtPath("/Shot/Head/Face"), "difface:model", Sdf.ValueTypeNames.Asset,
+                             Sdf.VariabilityUniform)
+    attr.default = Sdf.AssetPath("./models/actor")
+    layer.Save()
+    with pytest.raises(ModelError, match=str(tmp_path / "models" / "actor")):
+        find_targets(Usd.Stage.Open(str(shot)))
+    (tmp_path / "models" / "actor").mkdir(parents=True)
+    assert find_targets(Usd.Stage.Open(str(shot)))[0].settings.model == str(tmp_path / "models" / "actor")

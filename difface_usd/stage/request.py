@@ -5,7 +5,7 @@ above it (sampled together, with the mesh's settings), or a DiffaceHeadAPI prim 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom
@@ -57,7 +57,6 @@ class Target:
     face: FaceInput | None = None
     head: HeadInput | None = None
     audio: ShotAudio | None = None
-    edits: list = field(default_factory=list)
 
     @property
     def prims(self) -> list[str]:
@@ -66,11 +65,6 @@ class Target:
     @property
     def parts(self) -> tuple[str, ...]:
         return tuple(part for part, p in (("face", self.face), ("head", self.head)) if p is not None)
-
-
-def _authored(prim: Usd.Prim, name: str):
-    attr = prim.GetAttribute(name)
-    return attr.Get() if attr and attr.HasAuthoredValue() else None
 
 
 def _asset(prim: Usd.Prim, name: str) -> str | None:
@@ -83,12 +77,11 @@ def _asset(prim: Usd.Prim, name: str) -> str | None:
 def read_settings(prim: Usd.Prim, model_override: str | None = None) -> Settings:
     get = lambda name: prim.GetAttribute(name).Get()  # noqa: E731 - fallbacks come from the schema
     guidance, steps, sampler = get(names.GUIDANCE), get(names.STEPS), get(names.SAMPLER)
-    model = model_override
-    if model is None and _asset(prim, names.MODEL):
-        model_value = prim.GetAttribute(names.MODEL).Get()
-        model = model_value.resolvedPath
+    model, authored_model = model_override, _asset(prim, names.MODEL)
+    if model is None and authored_model:
+        model = prim.GetAttribute(names.MODEL).Get().resolvedPath
         if not model:
-            raise ModelError(f"{_asset(prim, names.MODEL)}: model not found (difface:model of {prim.GetPath()})")
+            raise ModelError(f"{authored_model}: model not found (difface:model of {prim.GetPath()})")
     samples = int(get(names.SAMPLES))
     if samples < 1:
         raise StageError(f"{prim.GetPath()}: difface:samples must be at least 1, got {samples}")
