@@ -166,13 +166,13 @@ class VtkRenderer:
             self._actors[path].show(True)
 
         covered = np.isfinite(depth)
-        rgba = np.zeros((h, w, 4), np.float32)
-        rgba[covered, :3] = color[covered] * np.float32(1 / 255)   # the framebuffer holds 8 bits
+        rgba = np.empty((h, w, 4), np.float32)
+        np.multiply(color, np.float32(1 / 255), out=rgba[..., :3])   # 8-bit framebuffer; background is black
         rgba[..., 3] = covered
-        normal = np.zeros((h, w, 3), np.float32)
-        n = encoded[covered] * np.float32(2 / 255) - 1.0
-        normal[covered] = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-6)
-        return Frame(rgba, depth, normal)
+        normal = encoded * np.float32(2 / 255) - np.float32(1.0)
+        length = np.sqrt(np.einsum("hwc,hwc->hw", normal, normal))
+        normal *= (covered / np.maximum(length, 1e-6))[..., None]    # unit length, 0 on the background
+        return Frame(rgba, depth, normal.astype(np.float32, copy=False))
 
     def _read_rgb8(self) -> np.ndarray:
         """The back buffer's RGB, rows top to bottom, uint8 [H, W, 3]."""
