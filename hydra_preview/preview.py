@@ -27,7 +27,7 @@ from .scene import Shot, auto_camera
 
 BACKENDS = ("auto", "vtk", "raster")
 CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
-FRAMES_PER_WORKER = 24       # a spawned worker costs ~1-2 s of imports: not worth it for a few frames
+FRAMES_PER_WORKER = 24       # a spawned worker imports pxr, VTK and OIIO first: not worth it for a few frames
 CONTACT_FRAMES = 12
 
 
@@ -189,11 +189,16 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
     total = sum(len(j.frames) for j in jobs)
     done, results = 0, []
     if workers == 1:
-        for job in jobs:
-            results += _render_job(job)
-            done += len(job.frames)
-            if progress:
-                progress(done, total)
+        try:
+            for job in jobs:
+                results += _render_job(job)
+                done += len(job.frames)
+                if progress:
+                    progress(done, total)
+        finally:  # in the caller's process: give back the GL context and the opened stages
+            if "renderer" in _WORKER_STATE:
+                _WORKER_STATE["renderer"].close()
+            _WORKER_STATE.clear()
         return results
     # spawn, not fork: pxr and VTK hold threads and GL state that must not be forked.
     cores = _cores()
