@@ -346,3 +346,20 @@ def test_movie_sound_is_in_sync_with_stage_time(tmp_path):
     onset = np.argmax(np.abs(sound) > 0.1) / rate
     assert abs(onset - 0.5) < 0.01, onset
     assert abs(len(sound) / rate - 18 / 24) < 0.03      # cut to the 18 rendered frames
+
+
+def test_referenced_asset_with_a_layer_offset_renders_at_shot_frames(tmp_path):
+    """The asset animates at frames 1..3; the shot references it 1000 frames later."""
+    build_sample_stage(tmp_path / "asset.usda", n_frames=3, jaw=np.array([0.0, 1.0, 0.0]), audio=False)
+    shot_path = tmp_path / "shot.usda"
+    stage = Usd.Stage.CreateNew(str(shot_path))
+    stage.SetStartTimeCode(1001)
+    stage.SetEndTimeCode(1003)
+    stage.SetTimeCodesPerSecond(24)
+    stage.DefinePrim("/Head").GetReferences().AddReference("./asset.usda", Sdf.LayerOffset(1000))
+    stage.GetRootLayer().Save()
+    report = render(shot_path, tmp_path / "out", resolution=(64, 64), backend="raster", workers=1)
+    a, b, c = (read_exr(p)[0] for p in report.exrs)
+    assert [read_exr(p)[1]["frame"] for p in report.exrs] == [1001, 1002, 1003]
+    closed_vs_open = np.abs(a["R"].astype(np.float32) - b["R"].astype(np.float32)).sum()
+    assert closed_vs_open > 1.0 and np.array_equal(a["R"], c["R"])   # 1002 is the open mouth
