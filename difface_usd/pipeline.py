@@ -49,6 +49,7 @@ class Summary:
     samples: int
     edits: list[str]
     attached_to: str | None = None
+    layers_written: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -61,7 +62,7 @@ class Summary:
         return {"stage": self.stage, "output": self.output, "written": self.written,
                 "unchanged": not self.written, "requestHash": self.request_hash, "prims": self.prims,
                 "frames": self.frames, "samples": self.samples, "edits": self.edits,
-                "attachedTo": self.attached_to, "warnings": self.warnings, "timings": self.timings}
+                "attachedTo": self.attached_to, "layersWritten": self.layers_written, "warnings": self.warnings, "timings": self.timings}
 
 
 def plan_edits(stage, targets: list[Target], output: str) -> list[Plan]:
@@ -275,8 +276,9 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
                            layer_provenance(stage, plans, request, model_hashes, engine))
         timings["write"] = time.perf_counter() - clock
 
-    if will_attach:
-        attach_sublayer(target_layer, out)
+    layers_written = [out] if written else []
+    if will_attach and attach_sublayer(target_layer, out):
+        layers_written.append(target_layer.realPath)
     shots = {p.target.driver: p.target.shot for p in plans}
     return Summary(
         stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=request,
@@ -285,6 +287,6 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
                 for d, s in shots.items()},
         samples=max(p.target.settings.samples for p in plans),
         edits=[f"{e.prim}:{e.name}" for p in plans for e in p.edits],
-        attached_to=target_layer.realPath if will_attach else None,
+        attached_to=target_layer.realPath if will_attach else None, layers_written=layers_written,
         warnings=[f"{s}: the result cannot override it from a sublayer" for s in shadowed],
         timings={k: round(v, 4) for k, v in timings.items()})

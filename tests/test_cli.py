@@ -38,13 +38,14 @@ def test_process_json_then_noop(tmp_path, tiny_model):
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout)
     assert summary["written"] and summary["attachedTo"] == str(shot) and summary["samples"] == 2
+    assert summary["layersWritten"] == [summary["output"], str(shot)]
     assert summary["frames"]["/Shot/Head/Face"] == {"start": 1001.0, "end": 1045.0, "count": 45,
                                                     "timeCodesPerSecond": 30.0}
     prov = dict(Sdf.Layer.FindOrOpen(summary["output"]).customLayerData["difface"])
     assert (prov["seed"], prov["sampler"], prov["steps"], prov["samples"]) == (3, "ddim", 3, 2)
     again = json.loads(_difface("process", shot, "--model", tiny_model, "--samples", "2", "--seed", "3",
                                 "--sampler", "ddim", "--steps", "3", "--attach", "--json").stdout)
-    assert again["unchanged"] and again["requestHash"] == summary["requestHash"]
+    assert again["unchanged"] and again["requestHash"] == summary["requestHash"] and again["layersWritten"] == []
 
 
 def test_process_bad_audio_exits_nonzero_with_one_message(tmp_path, tiny_model):
