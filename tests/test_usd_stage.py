@@ -205,3 +205,21 @@ def test_authored_model_resolves_or_names_the_path(tmp_path):
         find_targets(Usd.Stage.Open(str(shot)))
     (tmp_path / "models" / "actor").mkdir(parents=True)
     assert find_targets(Usd.Stage.Open(str(shot)))[0].settings.model == str(tmp_path / "models" / "actor")
+
+
+def test_two_face_meshes_under_one_head_refused(tmp_path):
+    stage = Usd.Stage.Open(str(tiny_shot(tmp_path)))
+    extra = UsdGeom.Mesh.Define(stage, "/Shot/Head/Teeth")
+    extra.CreatePointsAttr([(0, 0, 0)] * 3)
+    extra.GetPrim().ApplyAPI("DiffaceFaceAPI")
+    with pytest.raises(StageError, match="/Shot/Head: 2 DiffaceFaceAPI meshes"):
+        find_targets(stage)
+
+
+def test_validate_reports_instead_of_raising(tmp_path):
+    from difface_usd.stage.validate import difface_problems
+
+    stage = Usd.Stage.Open(str(tiny_shot(tmp_path)))
+    UsdGeom.Mesh.Define(stage, "/Shot/Head/Teeth").GetPrim().ApplyAPI("DiffaceFaceAPI")
+    (problem,) = difface_problems(stage)
+    assert (problem.severity, problem.where, problem.check) == ("error", "/Shot/Head", "difface:Targets")

@@ -151,7 +151,14 @@ def _paired_head(face: Usd.Prim, heads: list[Usd.Prim]) -> Usd.Prim | None:
 def target_prims(faces: list[Usd.Prim], heads: list[Usd.Prim]) -> list[tuple[Usd.Prim | None, Usd.Prim | None]]:
     """(face, head) per target: each face with the head above it, then the heads left alone."""
     pairs = [(f, _paired_head(f, heads)) for f in faces]
-    paired = {h.GetPath() for _, h in pairs if h is not None}
+    paired: dict = {}
+    for face, head in pairs:
+        if head is not None:
+            paired.setdefault(head.GetPath(), []).append(str(face.GetPath()))
+    for head_path, meshes in paired.items():
+        if len(meshes) > 1:   # one head rotation per head: two syntheses would fight over it
+            raise StageError(f"{head_path}: {len(meshes)} {names.FACE_API} meshes below one {names.HEAD_API} "
+                             f"({', '.join(meshes)}); apply {names.FACE_API} to one mesh per head")
     return pairs + [(None, h) for h in heads if h.GetPath() not in paired]
 
 

@@ -74,7 +74,11 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
         problems.append(Problem("warning", stage.GetRootLayer().identifier,
                                 "no prim has DiffaceFaceAPI or DiffaceHeadAPI", "difface:Targets"))
     root = stage.GetRootLayer()
-    for face, head in target_prims(faces, heads):
+    try:
+        pairs = target_prims(faces, heads)
+    except DifaceError as exc:
+        return problems + [Problem("error", *_split(str(exc)), "difface:Targets")]
+    for face, head in pairs:
         driver = face if face is not None else head
         try:
             target = read_target(stage, driver, face, head)          # audio resolves and decodes
