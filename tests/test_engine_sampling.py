@@ -84,6 +84,34 @@ def test_face_edit_mask_is_exact_in_model_space(sampler):
     assert not torch.equal(out[:, ~mask], free[:, ~mask])   # the edit steers the other frames
 
 
+@pytest.mark.parametrize("edited", [False, True])
+def test_encoder_space_sampler_matches_data_space_sampler(edited):
+    """Tracking only W_e x_t is exact: from the same x_T, deterministic DDIM gives the same
+    trajectory as updating the full-size x_t (to float rounding)."""
+    m, cond, _ = _setup()
+    x_T = torch.randn(2, cond.n_frames, 60, generator=torch.Generator().manual_seed(9))
+    kw = {}
+    if edited:
+        kw["known"] = torch.randn(cond.n_frames, 60, generator=torch.Generator().manual_seed(5))
+        kw["mask"] = torch.arange(cond.n_frames) % 7 == 0
+    enc = _run(m, cond, sampler="ddim", x_T=x_T, space="encoder", **kw)
+    data = _run(m, cond, sampler="ddim", x_T=x_T, space="data", **kw)
+    torch.testing.assert_close(enc, data, rtol=1e-4, atol=1e-4)
+    assert enc.abs().mean() > 0.01   # a real signal, not two zeros
+
+
+def test_encoder_space_noise_has_the_projected_covariance():
+    """L eps must be distributed as W_e z: its sample covariance approaches W_e W_e^T."""
+    from difface_usd.engine.sampling import noise_factor
+
+    m = random_face_model(n_vertices=4)
+    chol = noise_factor(m)
+    eps = torch.randn(200000, chol.shape[0], generator=torch.Generator().manual_seed(0))
+    cov = torch.cov((eps @ chol.T).T.double())
+    target = m.encoder.weight.double() @ m.encoder.weight.double().T
+    assert (cov - target).abs().max() < 0.03 * target.diagonal().mean()
+
+
 def test_progress_is_reported_per_step():
     m, cond, _ = _setup()
     seen = []

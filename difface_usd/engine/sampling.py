@@ -1,9 +1,19 @@
 """The sampling loop: classifier-free guidance, editing masks and GMD imputation.
 
-Memory and time stay linear in length: the per-frame encoder, decoder, mask overwrite and
-posterior update run over fixed-size time chunks, in place on one ``x_t`` buffer; only the
-64-channel trunk sees the whole sequence. Noise is drawn chunk by chunk from one seeded
-generator with a fixed chunk size, so results are bit-identical run to run.
+Two exact ways to carry the noisy sample x_t from step to step (``sample`` picks one):
+
+* **Encoder space** (the face model). The network sees x_t only through its first linear map
+  ``W_e`` and its prediction is affine in the trunk features (``x0 = W_d h + b_d``, or the known
+  values under an edit mask). Every sampler update is affine too, so ``u_t = W_e x_t`` follows
+  exactly: ``u_prev = c_xt u_t + c_x0 W_e x0 + sigma W_e z``, with ``W_e x0 = (W_e W_d) h + W_e b_d``
+  and ``W_e z ~ N(0, W_e W_e^T)`` drawn as ``L eps`` (Cholesky). Each step then costs a 64-channel
+  trunk instead of two ``V*3 x 64`` matrix products, noise for ``V*3`` values and a ``V*3`` update
+  per frame; the full-size output is decoded once, after the last step (which returns x0).
+  Same distribution as sampling in data space; with DDIM, the same trajectory from the same x_T.
+* **Data space** (the head model, whose input also carries pasted known frames and a flag).
+
+Noise is drawn from one seeded generator with a fixed chunk size, so results are bit-identical
+run to run; memory is linear in length.
 """
 from __future__ import annotations
 
@@ -11,7 +21,7 @@ from typing import Callable
 
 import torch
 
-from .diffusion import Scheduler
+from .diffusion import Scheduler, Step
 from .models import Condition, Denoiser
 
 CHUNK_FRAMES = 1024  # part of the noise stream: changing it changes every sample
@@ -20,6 +30,13 @@ CHUNK_FRAMES = 1024  # part of the noise stream: changing it changes every sampl
 def _chunks(n: int):
     for start in range(0, n, CHUNK_FRAMES):
         yield slice(start, min(n, start + CHUNK_FRAMES))
+
+
+def draw_noise(out: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """Fill ``out [B, T, D]`` with N(0, 1) chunk by chunk (same stream whatever T is)."""
+    for sl in _chunks(out.shape[1]):
+        out[:, sl].normal_(generator=generator)
+    return out
 
 
 def guided_features(model: Denoiser, h0: torch.Tensor, cond: Condition, guidance: float,
@@ -42,53 +59,116 @@ def guided_features(model: Denoiser, h0: torch.Tensor, cond: Condition, guidance
     return h_uncond.add_(h_cond - h_uncond, alpha=guidance)
 
 
-def draw_noise(out: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-    """Fill ``out [B, T, D]`` with N(0, 1) chunk by chunk (same stream whatever T is)."""
-    for sl in _chunks(out.shape[1]):
-        out[:, sl].normal_(generator=generator)
-    return out
+class DataSpaceState:
+    """x_t kept at full size ``[S, T, D]``, updated in place chunk by chunk."""
+
+    def __init__(self, model: Denoiser, x_T: torch.Tensor, known, mask, generator):
+        self.model, self.x, self.known, self.mask, self.gen = model, x_T, known, mask, generator
+        self.noise = torch.empty(x_T.shape[0], min(x_T.shape[1], CHUNK_FRAMES), x_T.shape[2])
+
+    def _edit(self, sl):
+        if self.mask is None:
+            return None, None
+        s = self.x.shape[0]
+        return self.known[None, sl].expand(s, -1, -1), self.mask[None, sl].expand(s, -1)
+
+    def frame_features(self, t: torch.Tensor) -> torch.Tensor:
+        return torch.cat([self.model.encode_frames(self.x[:, sl], t, *self._edit(sl))
+                          for sl in _chunks(self.x.shape[1])], dim=1)
+
+    def step(self, h: torch.Tensor, step: Step) -> None:
+        for sl in _chunks(self.x.shape[1]):
+            x0 = self.model.decode_frames(h[:, sl])
+            if self.mask is not None:
+                known, mask = self._edit(sl)
+                torch.where(mask[..., None], known, x0, out=x0)
+            xs = self.x[:, sl]
+            xs.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
+            if step.sigma > 0.0:
+                xs.add_(self.noise[:, : xs.shape[1]].normal_(generator=self.gen), alpha=step.sigma)
+
+    def result(self) -> torch.Tensor:
+        return self.x
+
+
+class EncoderSpaceState:
+    """Only ``u_t = W_e x_t`` ``[S, T, C]`` is kept; the output is decoded once at the end."""
+
+    def __init__(self, model: Denoiser, u_T: torch.Tensor, known, mask, generator, out_features: int):
+        we = model.encoder.weight.detach().double()                  # [C, D]
+        self.model, self.u, self.mask, self.gen = model, u_T, mask, generator
+        self.bias = model.encoder.bias.detach()
+        self.mix = (we @ model.decoder.weight.detach().double()).float()   # W_e W_d  [C, C]
+        self.offset = (we @ model.decoder.bias.detach().double()).float()  # W_e b_d  [C]
+        self.known = known
+        self.known_u = None if known is None else (known.double() @ we.T).float()   # W_e x_known [T, C]
+        self.chol = noise_factor(model)
+        self.out_features = out_features
+        self.h = None
+
+    def frame_features(self, t: torch.Tensor) -> torch.Tensor:
+        return self.model.embed(self.u + self.bias, t)
+
+    def step(self, h: torch.Tensor, step: Step) -> None:
+        self.h = h
+        if step.c_xt == 0.0 and step.sigma == 0.0:
+            return                                   # the last step returns x0 itself: decode it
+        w0 = torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix.T).view_as(self.u)
+        if self.mask is not None:
+            torch.where(self.mask[None, :, None], self.known_u[None], w0, out=w0)
+        self.u.mul_(step.c_xt).add_(w0, alpha=step.c_x0)
+        if step.sigma > 0.0:
+            self.u.add_(draw_noise(torch.empty_like(self.u), self.gen) @ self.chol.T, alpha=step.sigma)
+
+    def result(self) -> torch.Tensor:
+        s, n, _ = self.h.shape
+        out = torch.empty(s, n, self.out_features)
+        for sl in _chunks(n):
+            x0 = self.model.decode_frames(self.h[:, sl])
+            if self.mask is not None:
+                torch.where(self.mask[None, sl, None], self.known[None, sl], x0, out=x0)
+            out[:, sl] = x0
+        return out
+
+
+def noise_factor(model: Denoiser) -> torch.Tensor:
+    """Cholesky factor L of W_e W_e^T, so ``L eps`` (eps ~ N(0, I_C)) is distributed as ``W_e z``."""
+    we = model.encoder.weight.detach().double()
+    cov = we @ we.T
+    jitter = 1e-10 * cov.diagonal().mean()
+    return torch.linalg.cholesky(cov + jitter * torch.eye(cov.shape[0], dtype=cov.dtype)).float()
 
 
 @torch.inference_mode()
 def sample(model: Denoiser, cond: Condition, scheduler: Scheduler, *, steps: int, samples: int,
            out_features: int, guidance: float, generator: torch.Generator,
            known: torch.Tensor | None = None, mask: torch.Tensor | None = None,
-           style: torch.Tensor | None = None,
-           progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
+           style: torch.Tensor | None = None, x_T: torch.Tensor | None = None,
+           space: str = "auto", progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
     """Draw ``samples`` sequences ``[samples, T, out_features]`` in the model's normalised space.
 
     ``known [T, out]`` and ``mask [T]`` (bool): frames under the mask are replaced in the predicted
     x0 before every posterior step (and, for the head model, pasted clean into its input with
-    flag 1), so the result equals ``known`` there exactly.
+    flag 1), so the result equals ``known`` there exactly. ``x_T``: optional starting noise
+    ``[samples, T, out]`` (default: drawn from ``generator``). ``space``: ``"encoder"``, ``"data"``
+    or ``"auto"`` (encoder space whenever the model's input is linear).
     """
     n = cond.n_frames
-    x = draw_noise(torch.empty(samples, n, out_features), generator)
-    noise = torch.empty(samples, min(n, CHUNK_FRAMES), out_features)
-    if mask is not None:
-        mask = mask.bool()
-        known_b = known[None].expand(samples, -1, -1)
-        mask_b = mask[None].expand(samples, -1)
+    mask = None if mask is None else mask.bool()
+    use_encoder = model.linear_input if space == "auto" else space == "encoder"
+    if use_encoder:
+        if x_T is not None:
+            u_T = x_T @ model.encoder.weight.T
+        else:
+            u_T = draw_noise(torch.empty(samples, n, model.encoder.out_features), generator) @ noise_factor(model).T
+        state = EncoderSpaceState(model, u_T, known, mask, generator, out_features)
+    else:
+        x = x_T.clone() if x_T is not None else draw_noise(torch.empty(samples, n, out_features), generator)
+        state = DataSpaceState(model, x, known, mask, generator)
     plan = scheduler.set_timesteps(steps)
     for i, step in enumerate(plan):
-        t = torch.tensor([step.t])
-        h0 = torch.cat([model.encode_frames(x[:, sl], t, *_edit_slices(known, mask, samples, sl))
-                        for sl in _chunks(n)], dim=1)
-        h = guided_features(model, h0, cond, guidance, style)
-        for sl in _chunks(n):
-            x0 = model.decode_frames(h[:, sl])
-            if mask is not None:
-                torch.where(mask_b[:, sl, None], known_b[:, sl], x0, out=x0)
-            xs = x[:, sl]
-            xs.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
-            if step.sigma > 0.0:
-                eps = noise[:, : xs.shape[1]].normal_(generator=generator)
-                xs.add_(eps, alpha=step.sigma)
+        h = guided_features(model, state.frame_features(torch.tensor([step.t])), cond, guidance, style)
+        state.step(h, step)
         if progress is not None:
             progress(i + 1, len(plan))
-    return x
-
-
-def _edit_slices(known, mask, samples, sl):
-    if mask is None:
-        return None, None
-    return known[None, sl].expand(samples, -1, -1), mask[None, sl].expand(samples, -1)
+    return state.result()

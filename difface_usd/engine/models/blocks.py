@@ -169,6 +169,7 @@ class Denoiser(nn.Module):
     """
 
     kind = "base"
+    linear_input = True   # frame_input is the identity: the sampler may work in encoder space
 
     def __init__(self, in_features: int, out_features: int, feature_dim: int, channels: list[int],
                  n_styles: int, skips: bool):
@@ -185,7 +186,6 @@ class Denoiser(nn.Module):
         self.decoder = nn.Linear(width, out_features)
         nn.init.zeros_(self.decoder.weight)
         nn.init.zeros_(self.decoder.bias)
-        self.fc_dtype = torch.float32  # bf16 is an opt-in speed path for the two FC layers
 
     def frame_input(self, x: torch.Tensor, known: torch.Tensor | None, mask: torch.Tensor | None) -> torch.Tensor:
         return x
@@ -193,10 +193,13 @@ class Denoiser(nn.Module):
     def condition(self, features: torch.Tensor | None, n_frames: int, keep: torch.Tensor | None = None) -> Condition:
         return self.audio(features, n_frames, keep)
 
+    def embed(self, projected: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """Encoder output (after its linear map and bias) -> frame features with the step embedding."""
+        return F.silu(projected) + self.step_embedding(t.reshape(-1))[:, None, :]
+
     def encode_frames(self, x: torch.Tensor, t: torch.Tensor, known=None, mask=None) -> torch.Tensor:
         """``x [B, T, in]`` -> ``[B, T, C0]``: per-frame features plus the step embedding."""
-        h = _linear(self.encoder, self.frame_input(x, known, mask), self.fc_dtype)
-        return F.silu(h) + self.step_embedding(t.reshape(-1))[:, None, :]
+        return self.embed(self.encoder(self.frame_input(x, known, mask)), t)
 
     def features(self, h: torch.Tensor, cond: Condition, style: torch.Tensor | None = None) -> torch.Tensor:
         """Trunk on ``[B, T, C0]`` frame features; adds the style vector when given."""
@@ -206,16 +209,10 @@ class Denoiser(nn.Module):
         return h
 
     def decode_frames(self, h: torch.Tensor) -> torch.Tensor:
-        return _linear(self.decoder, h, self.fc_dtype)
+        return self.decoder(h)
 
     def forward(self, x, t, cond: Condition, style=None, known=None, mask=None) -> torch.Tensor:
         return self.decode_frames(self.features(self.encode_frames(x, t, known, mask), cond, style))
 
     def architecture(self) -> dict:
         raise NotImplementedError
-
-
-def _linear(layer: nn.Linear, x: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
-    if dtype == torch.float32:
-        return layer(x)
-    return F.linear(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype)).float()

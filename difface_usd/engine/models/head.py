@@ -14,6 +14,7 @@ class HeadDenoiser(Denoiser):
     """
 
     kind = "head"
+    linear_input = False   # known frames and the flag are pasted into the input
 
     def __init__(self, feature_dim: int, channels=(64, 64, 64), n_styles: int = 0):
         super().__init__(4, 3, feature_dim, list(channels), n_styles, skips=True)
