@@ -23,6 +23,7 @@ def corpus_stats(root: str | Path) -> dict:
            "closure": {}}
     per_split: dict[str, list[float]] = {}
     max_aperture: dict[str, list[float]] = {}
+    head_degrees = []
     for clip in manifest["clips"]:
         motion = read_clip_motion(root / clip["motion"])
         verts = ((motion["weights"] @ basis).reshape(len(motion["weights"]), -1, 3) + head.points)
@@ -30,7 +31,11 @@ def corpus_stats(root: str | Path) -> dict:
         if np.isfinite(rate):
             per_split.setdefault(clip["split"], []).append(rate)
         max_aperture.setdefault(clip["split"], []).append(float(lip_aperture(verts, upper, lower).max()))
+        head_degrees.append(np.degrees(np.linalg.norm(motion["head"], axis=1)))
     for split, rates in sorted(per_split.items()):
         out["closure"][split] = {"clips": len(rates), "mean_pbm_closure_rate": round(float(np.mean(rates)), 4),
                                  "median_max_aperture_mm": round(float(np.median(max_aperture[split])), 2)}
+    angles = np.concatenate(head_degrees) if head_degrees else np.zeros(1)
+    out["head_rotation_deg"] = {"median": round(float(np.median(angles)), 2),
+                                "p95": round(float(np.percentile(angles, 95)), 2), "max": round(float(angles.max()), 2)}
     return out
