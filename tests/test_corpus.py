@@ -166,3 +166,13 @@ def test_stats_of_the_sample_report_closures_and_durations():
     assert stats["summary"]["clips"] == 2 and stats["bytes_on_disk"] > 100_000
     assert stats["closure"]["train"]["mean_pbm_closure_rate"] == 1.0
     assert stats["closure"]["test"]["median_max_aperture_mm"] > 5.0
+
+
+def test_asset_corpus_and_loader_import_neither_torch_nor_pxr():
+    import subprocess
+    import sys
+
+    code = ("import sys, difface_usd.assets.build, difface_usd.corpus.build, difface_usd.corpus.stats, "
+            "difface_usd.datasets.corpus; print(' '.join(sys.modules))")
+    loaded = set(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split())
+    assert not {m for m in loaded if m in ("torch", "pxr", "pocketsphinx") or m.startswith(("torch.", "pxr."))}
