@@ -70,6 +70,15 @@ def test_manifest_splits_by_actor_sentence_and_voice(tiny_corpus):
     assert all(c["alignment_check"]["median_ms"] < 40 for c in clips if c["alignment_check"])
 
 
+@needs_tts
+def test_committed_sample_is_what_the_code_builds(tmp_path):
+    """tests/data/corpus_sample = difface corpus build --seed 0 --actors 2 --sentences 1 --unseen-actors 0."""
+    from difface_usd.corpus.build import build_corpus
+
+    build_corpus(tmp_path / "s", seed=0, actors=2, sentences=1, unseen_actors=0, workers=1)
+    assert _tree(tmp_path / "s") == _tree(SAMPLE)
+
+
 def test_loader_reads_the_committed_sample_consistently():
     head = default_head()
     data = open_dataset(SAMPLE, split="all")

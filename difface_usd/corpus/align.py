@@ -6,7 +6,7 @@ import re
 import numpy as np
 
 from difface_usd.corpus.phonemes import from_arpabet
-from difface_usd.corpus.tts import Phone
+from difface_usd.corpus.tts import Phone, merge_phone
 
 FRAME_S = 0.01   # pocketsphinx works in 10 ms frames
 
@@ -52,11 +52,7 @@ def _align(raw: bytes, text: str, beams: dict) -> list[Phone] | None:
     for word in alignment:
         for phone in word:
             label = from_arpabet(phone.name) or "sil"
-            start, end = phone.start * FRAME_S, (phone.start + phone.duration) * FRAME_S
-            if phones and label == "sil" and phones[-1][0] == "sil":
-                phones[-1] = ("sil", phones[-1][1], end)
-            else:
-                phones.append((label, start, end))
+            merge_phone(phones, label, phone.start * FRAME_S, (phone.start + phone.duration) * FRAME_S)
     return phones or None
 
 
@@ -84,12 +80,12 @@ def boundary_agreement(reference: list[Phone], other: list[Phone]) -> dict:
 
 def pad_silence(phones: list[Phone], duration: float) -> list[Phone]:
     """Cover [0, duration] exactly: silence before the first and after the last aligned phone."""
-    out = [p for p in phones if p[1] < duration]
-    if not out:
-        return [("sil", 0.0, duration)]
-    out[-1] = (out[-1][0], out[-1][1], min(out[-1][2], duration))
-    if out[0][1] > 0:
-        out.insert(0, ("sil", 0.0, out[0][1])) if out[0][0] != "sil" else out.__setitem__(0, ("sil", 0.0, out[0][2]))
+    inside = [(label, start, min(end, duration)) for label, start, end in phones if start < duration]
+    out: list[Phone] = []
+    if not inside or inside[0][1] > 0:
+        out.append(("sil", 0.0, inside[0][1] if inside else duration))
+    for label, start, end in inside:
+        merge_phone(out, label, out[-1][2] if out else start, end)
     if out[-1][2] < duration:
-        out.append(("sil", out[-1][2], duration)) if out[-1][0] != "sil" else out.__setitem__(-1, ("sil", out[-1][1], duration))
+        merge_phone(out, "sil", out[-1][2], duration)
     return out

@@ -62,8 +62,16 @@ def _run(cmd: list[str], what: str) -> subprocess.CompletedProcess:
     return done
 
 
+def merge_phone(phones: list[Phone], label: str, start: float, end: float) -> None:
+    """Append a phone; a silence right after a silence extends it instead."""
+    if phones and label == "sil" and phones[-1][0] == "sil":
+        phones[-1] = ("sil", phones[-1][1], end)
+    else:
+        phones.append((label, start, end))
+
+
 def _from_end_times(labels_ends: list[tuple[str, float]], duration: float, to_phone) -> tuple[list[Phone], list[str]]:
-    """(label, end) pairs -> (phone, start, end), clipped to the audio; merges repeated silences."""
+    """(label, end) pairs -> (phone, start, end), clipped to the audio and covering all of it."""
     phones: list[Phone] = []
     unknown: list[str] = []
     start = 0.0
@@ -77,14 +85,10 @@ def _from_end_times(labels_ends: list[tuple[str, float]], duration: float, to_ph
                 start = end
             continue
         if end > start:
-            if phones and phone == "sil" and phones[-1][0] == "sil":
-                phones[-1] = ("sil", phones[-1][1], end)
-            else:
-                phones.append((phone, start, end))
+            merge_phone(phones, phone, start, end)
             start = end
     if duration > start:
-        phones.append(("sil", start, duration)) if not phones or phones[-1][0] != "sil" else \
-            phones.__setitem__(-1, ("sil", phones[-1][1], duration))
+        merge_phone(phones, "sil", start, duration)
     return phones, unknown
 
 
