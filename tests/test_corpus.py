@@ -185,3 +185,16 @@ def test_asset_corpus_and_loader_import_neither_torch_nor_pxr():
             "difface_usd.datasets.corpus; print(' '.join(sys.modules))")
     loaded = set(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split())
     assert not {m for m in loaded if m in ("torch", "pxr", "pocketsphinx") or m.startswith(("torch.", "pxr."))}
+
+
+def test_unwritable_output_fails_fast_with_a_named_path(tmp_path):
+    import subprocess
+    import sys
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    done = subprocess.run([sys.executable, "-m", "difface_cli.main", "corpus", "build", "--out", str(blocker / "c"),
+                           "--actors", "1", "--sentences", "1", "--unseen-actors", "0", "--json"],
+                          capture_output=True, text=True)
+    assert done.returncode == 2 and f"difface: error: {blocker / 'c'}" in done.stderr
+    assert blocker.read_text() == "x"

@@ -20,6 +20,7 @@ from difface_usd.corpus.format import FORMAT, FORMAT_VERSION, SAMPLE_RATE, write
 from difface_usd.corpus.motion import FPS, clip_motion
 from difface_usd.corpus.roster import Actor, make_actors, readings, sentence_pools
 from difface_usd.corpus.tts import speak
+from difface_usd.errors import OutputError
 
 # espeak-ng's own phoneme events drift by tens of ms; its clips take pocketsphinx's alignment.
 ALIGNED_ENGINES = {"espeak"}
@@ -76,6 +77,11 @@ def build_corpus(out: str | Path, seed: int = 0, actors: int = 12, sentences: in
                  workers: int = 2, progress=None) -> dict:
     """Generate the corpus into ``out``; returns the manifest (also written as manifest.json)."""
     root = Path(out)
+    try:   # fail before any speech is synthesized
+        for folder in (root / "audio", root / "motion"):
+            folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"{root}: cannot create the corpus folder ({exc.strerror})") from exc
     cast: list[Actor] = make_actors(seed, actors, unseen_actors)
     pools = sentence_pools(seed, sentences)
     jobs = [(root, seed, i, actor, sid, text)
