@@ -41,10 +41,11 @@ def _channels(value: str | None):
 @click.option("--json", "as_json", is_flag=True, help="No progress bar; print a JSON summary.")
 def command(part, data, out, init, new_style, steps, batch_size, window, lr, encoder, channels, styles,
             seed, val_every, save_every, sampler, sample_steps, guidance, threads, as_json):
+    from difface_usd.engine.training import TrainConfig, read_config, train   # before torch: sets OpenMP policy
+
     import torch
 
     from difface_usd.datasets import open_dataset
-    from difface_usd.engine.training import TrainConfig, read_config, train
 
     if new_style and not init:
         raise click.BadParameter("--new-style needs --init", param_hint="--new-style")

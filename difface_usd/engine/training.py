@@ -187,16 +187,17 @@ def diffusion_loss(model: Denoiser, batch: dict, schedule: NoiseSchedule, cfg: T
     b, n, _ = x0.shape
     t = timesteps if timesteps is not None else torch.randint(schedule.n_steps, (b,), generator=gen)
     a, s = (torch.from_numpy(c).float()[:, None, None] for c in schedule.q_coefficients(t.numpy()))
-    x_t = a * x0 + s * torch.randn(x0.shape, generator=gen)
+    x_t = torch.randn(x0.shape, generator=gen).mul_(s).add_(a * x0)
     p_drop = cfg.audio_dropout if audio_dropout is None else audio_dropout
     keep = torch.rand(b, generator=gen) >= p_drop
     cond = model.condition(batch["features"], n, keep)
     mask = random_head_masks(b, n, gen) if cfg.part == "head" else None
     pred = model(x_t, t, cond, batch["style"], known=x0, mask=mask)
-    per_frame = (pred - x0).square().mean(-1)
+    err = pred - x0
+    per_frame = err.square().mean(-1)
     w = batch["weights"]
     loss = (per_frame * w).sum() / w.sum()
-    loss = loss + cfg.velocity_weight * (pred.diff(dim=1) - x0.diff(dim=1)).square().mean()
+    loss = loss + cfg.velocity_weight * err.diff(dim=1).square().mean()   # = MSE of the velocities
     if mask is not None and mask.any():
         loss = loss + cfg.known_weight * per_frame[mask].mean()
     return loss
