@@ -18,7 +18,7 @@ from difface_usd.corpus import augment
 from difface_usd.corpus.align import boundary_agreement, force_align, pad_silence
 from difface_usd.corpus.format import FORMAT, FORMAT_VERSION, SAMPLE_RATE, write_clip_audio, write_clip_motion, write_manifest
 from difface_usd.corpus.motion import FPS, clip_motion
-from difface_usd.corpus.roster import Actor, make_actors, readings, sentence_pools
+from difface_usd.corpus.roster import SPLITS, Actor, make_actors, readings, sentence_pools
 from difface_usd.corpus.tts import speak
 from difface_usd.errors import OutputError
 
@@ -103,7 +103,7 @@ def build_corpus(out: str | Path, seed: int = 0, actors: int = 12, sentences: in
     manifest = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "generator": f"difface-usd {__version__}",
         "seed": seed, "fps": FPS, "sample_rate": SAMPLE_RATE,
-        "splits": {split: sorted(a.id for a in cast if a.split == split) for split in ("train", "val", "test", "unseen_voice")},
+        "splits": {split: sorted(a.id for a in cast if a.split == split) for split in SPLITS},
         "actors": {a.id: {"voice": asdict(a.voice), "voice_id": a.voice.id, "style": a.style.to_dict(), "split": a.split}
                    for a in cast},
         "sentences": {sid: {"text": text, "split": split} for split, pool in pools.items() if split != "unseen_voice"

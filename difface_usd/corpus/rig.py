@@ -48,12 +48,12 @@ def _side_gain(style: SpeakingStyle) -> dict[str, float]:
     return {"Left": 1.0 + style.asymmetry, "Right": 1.0 - style.asymmetry}
 
 
-def _put(weights: np.ndarray, channel: str, values: np.ndarray, style: SpeakingStyle, add: bool = False) -> None:
+def _put(weights: np.ndarray, channel: str, values: np.ndarray, style: SpeakingStyle) -> None:
+    """Write a channel; paired shapes go to Left and Right with the actor's asymmetry."""
     targets = [(channel + side, gain) for side, gain in _side_gain(style).items()] if channel in PAIRED \
         else [(channel, 1.0)]
     for name, gain in targets:
-        column = weights[:, ARKIT_INDEX[name]]
-        column[:] = column + values * gain if add else values * gain
+        weights[:, ARKIT_INDEX[name]] = values * gain
 
 
 def speech_weights(phones, n_frames: int, fps: float, style: SpeakingStyle,
