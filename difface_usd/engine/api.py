@@ -178,7 +178,7 @@ def synthesize(audio, *, model=None, seed: int = 0, samples: int = 1, steps: int
     if audio is None:
         if frames is None or frames < 1:
             raise EditError("unconditional synthesis (audio=None) needs frames >= 1")
-        n_frames, wav, audio_hash = int(frames), None, None
+        n_frames, wav, sr, audio_hash = int(frames), None, None, None
     else:
         from difface_usd.audio_io import n_model_frames
 
@@ -187,81 +187,92 @@ def synthesize(audio, *, model=None, seed: int = 0, samples: int = 1, steps: int
         if frames is not None and frames != n_frames:
             raise EditError(f"frames={frames} disagrees with the audio's {n_frames} frames at {fps} fps")
     edits = edits or Edits()
+    # every request is checked before any sampling starts
+    jobs = [_Job.plan(lm, n_frames, sampler, steps, 0.0 if wav is None else guidance, template, edits,
+                      style, samples) for lm in loaded.values()]
 
+    total, done = sum(j.steps for j in jobs), 0
     features: dict[str, torch.Tensor] = {}
     results: dict[str, np.ndarray] = {}
-    prov_parts: dict[str, dict] = {}
-    total = 0
-    plans = {}
-    for part, lm in loaded.items():
-        p_sampler = sampler or lm.config["defaults"]["sampler"]
-        p_steps = int(steps or lm.config["defaults"]["steps"])
-        p_guidance = float(lm.config["defaults"]["guidance"] if guidance is None else guidance)
-        if p_sampler not in SCHEDULERS:
-            raise ModelError(f"unknown sampler {p_sampler!r} for {lm.path}; choose one of {sorted(SCHEDULERS)}")
-        if not 1 <= p_steps <= lm.config["diffusion"]["n_steps"]:
-            raise ModelError(f"steps={p_steps} outside 1..{lm.config['diffusion']['n_steps']} for {lm.path}")
-        plans[part] = (p_sampler, p_steps, 0.0 if wav is None else p_guidance)
-        total += p_steps
+    for job in jobs:
+        feats = None
+        if wav is not None:
+            from .audio import encode_clip, get_encoder
 
-    done = 0
+            name, cfg = job.lm.encoder_spec
+            key = repr((name, sorted(cfg.items())))
+            if key not in features:   # face and head share one encoding when they use one encoder
+                features[key] = encode_clip(get_encoder(name, **cfg), wav, sr, n_frames)
+            feats = features[key][None]
+        results[job.lm.part] = job.run(feats, n_frames, samples, _part_seed(seed, job.lm.part),
+                                       None if progress is None else (lambda i, n, d=done: progress(d + i, total)))
+        done += job.steps
 
-    def step_progress(i, n):
-        if progress is not None:
-            progress(done + i, total)
+    face = results.get("face", np.zeros((samples, n_frames, 0, 3), np.float32))   # V = 0: not requested
+    head = results.get("head", np.zeros((samples, n_frames, 3), np.float32))
+    provenance = {"tool": "difface-usd", "tool_version": __version__, "seed": int(seed), "samples": samples,
+                  "audio_sha256": audio_hash, "frames": n_frames, "fps": fps,
+                  "parts": {j.lm.part: j.provenance(_part_seed(seed, j.lm.part)) for j in jobs},
+                  "edits": {f"{p}_known_frames": int(j.mask.sum()) if j.mask is not None else 0
+                            for p, j in ((j.lm.part, j) for j in jobs)}}
+    return Synthesis(face=face, head=head, fps=fps, provenance=provenance)
 
-    for part, lm in loaded.items():
-        p_sampler, p_steps, p_guidance = plans[part]
-        tmpl = None
-        if part == "face":
+
+@dataclass
+class _Job:
+    """One part's validated request: sampler settings, template, known values and mask."""
+
+    lm: LoadedModel
+    sampler: str
+    steps: int
+    guidance: float
+    template: np.ndarray | None
+    values: np.ndarray | None
+    mask: np.ndarray | None
+    style: torch.Tensor | None
+    style_name: str | None
+
+    @classmethod
+    def plan(cls, lm, n_frames, sampler, steps, guidance, template, edits, style, samples) -> "_Job":
+        defaults = lm.config["defaults"]
+        sampler = sampler or defaults["sampler"]
+        steps = int(steps or defaults["steps"])
+        guidance = float(defaults["guidance"] if guidance is None else guidance)
+        if sampler not in SCHEDULERS:
+            raise ModelError(f"unknown sampler {sampler!r} for {lm.path}; choose one of {sorted(SCHEDULERS)}")
+        if not 1 <= steps <= lm.config["diffusion"]["n_steps"]:
+            raise ModelError(f"steps={steps} outside 1..{lm.config['diffusion']['n_steps']} for {lm.path}")
+        if lm.part == "face":
             tmpl = lm.template if template is None else np.asarray(template, dtype=np.float32)
             if tmpl.shape != lm.template.shape:
                 raise TopologyError(f"template has {tmpl.shape[0]} points, the face model {lm.path} "
                                     f"expects {lm.template.shape[0]}")
             values, mask = _check_mask(edits.face_values, edits.face_mask, n_frames, tmpl.shape, "face")
-        else:
-            values, mask = _check_mask(edits.head_values, edits.head_mask, n_frames, (3,), "head")
-        known = lm.to_model_space(values, tmpl) if mask is not None and mask.any() else None
-        mask_t = torch.from_numpy(mask) if known is not None else None
+            return cls(lm, sampler, steps, guidance, tmpl, values, mask, _style_tensor(lm, style, samples), style)
+        values, mask = _check_mask(edits.head_values, edits.head_mask, n_frames, (3,), "head")
+        return cls(lm, sampler, steps, guidance, None, values, mask, None, None)
 
-        feats = None
-        if wav is not None:
-            from .audio import encode_clip, get_encoder
-
-            name, cfg = lm.encoder_spec
-            key = repr((name, sorted(cfg.items())))
-            if key not in features:
-                features[key] = encode_clip(get_encoder(name, **cfg), wav, sr, n_frames)
-            feats = features[key][None]
-        style_t = _style_tensor(lm, style, samples) if part == "face" else None
+    def run(self, feats, n_frames: int, samples: int, seed: int, progress) -> np.ndarray:
+        lm = self.lm
+        edited = self.mask is not None and self.mask.any()
+        known = lm.to_model_space(self.values, self.template) if edited else None
         with torch.inference_mode():
             cond = lm.model.condition(feats, n_frames)
-        gen = torch.Generator().manual_seed(_part_seed(seed, part))
-        scheduler = make_scheduler(p_sampler, NoiseSchedule(lm.config["diffusion"]["n_steps"]))
-        x = sample(lm.model, cond, scheduler, steps=p_steps, samples=samples, out_features=lm.out_features,
-                   guidance=p_guidance, generator=gen, known=known, mask=mask_t, style=style_t,
-                   progress=step_progress)
-        results[part] = lm.from_model_space(x, tmpl)
-        if known is not None:
+        scheduler = make_scheduler(self.sampler, NoiseSchedule(lm.config["diffusion"]["n_steps"]))
+        x = sample(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
+                   guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
+                   mask=torch.from_numpy(self.mask) if edited else None, style=self.style, progress=progress)
+        out = lm.from_model_space(x, self.template)
+        if edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip
             # through normalisation cannot move a keyframe by a float ulp.
-            results[part][:, mask] = values[mask].astype(np.float32)
-        done += p_steps
-        prov_parts[part] = {"model": str(lm.path), "model_sha256": lm.sha256, "sampler": p_sampler,
-                            "steps": p_steps, "guidance": p_guidance, "seed": _part_seed(seed, part),
-                            "audio_encoder": lm.encoder_spec[0], "style": style if part == "face" else None}
+            out[:, self.mask] = self.values[self.mask].astype(np.float32)
+        return out
 
-    face = results.get("face")
-    if face is None:
-        face = np.zeros((samples, n_frames, 0, 3), np.float32)
-    head = results.get("head")
-    if head is None:
-        head = np.zeros((samples, n_frames, 3), np.float32)
-    provenance = {"tool": "difface-usd", "tool_version": __version__, "seed": int(seed), "samples": samples,
-                  "audio_sha256": audio_hash, "frames": n_frames, "fps": fps, "parts": prov_parts,
-                  "edits": {"face_known_frames": int(edits.face_mask.sum()) if edits.face_mask is not None else 0,
-                            "head_known_frames": int(edits.head_mask.sum()) if edits.head_mask is not None else 0}}
-    return Synthesis(face=face, head=head, fps=fps, provenance=provenance)
+    def provenance(self, seed: int) -> dict:
+        return {"model": str(self.lm.path), "model_sha256": self.lm.sha256, "sampler": self.sampler,
+                "steps": self.steps, "guidance": self.guidance, "seed": seed,
+                "audio_encoder": self.lm.encoder_spec[0], "style": self.style_name}
 
 
 def _style_tensor(lm: LoadedModel, style: str | None, samples: int) -> torch.Tensor | None:
