@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -268,6 +268,9 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
         model, base_cfg, extra = load_model(cfg.init)
         if base_cfg.get("part") != cfg.part:
             raise ModelError(f"{cfg.init} is a {base_cfg.get('part')} model, not {cfg.part}")
+        if abs(float(base_cfg["fps"]) - fps) > 1e-6:
+            raise ModelError(f"{cfg.init} runs at {base_cfg['fps']} fps, the data at {fps} fps")
+        cfg = replace(cfg, diffusion_steps=int(base_cfg["diffusion"]["n_steps"]))   # keep the base schedule
         enc_name, enc_cfg = base_cfg["audio_encoder"]["name"], base_cfg["audio_encoder"]["config"]
         norm, styles = base_cfg["normalisation"], list(base_cfg.get("styles", []))
         if cfg.new_style:
@@ -294,7 +297,8 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
     step = _resume(out_dir, cfg.part, model, optim)
     val_loss = None
 
-    def checkpoint(final: bool) -> Path:
+    def checkpoint() -> Path:
+        """The usable model and the resumable state, both written atomically."""
         config = {
             "part": cfg.part, "fps": fps, "tool_version": __version__,
             "audio_encoder": {"name": encoder.name, "config": encoder.config()},
@@ -311,8 +315,7 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
             config["n_vertices"] = model.n_vertices
             config["template_sha256"] = sha256_array(extra["template"].numpy())
         _save_state(out_dir, model, optim, step, cfg)
-        if final:
-            save_model(out_dir / cfg.part, model, config, extra)
+        save_model(out_dir / cfg.part, model, config, extra)
         return paths_for(out_dir / cfg.part)[0]
 
     bar = _progress_bar(progress, cfg.steps, step, cfg.part)
@@ -329,11 +332,11 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
             if log:
                 log(f"step {step}: train {loss.item():.4f} val {val_loss:.4f}")
         if step % cfg.save_every == 0 and step < cfg.steps:
-            checkpoint(final=False)
+            checkpoint()
         bar.update(step, loss.item(), val_loss)
     bar.close()
     model.eval()
-    return checkpoint(final=True)
+    return checkpoint()
 
 
 @torch.no_grad()
