@@ -50,12 +50,11 @@ def command(part, data, out, init, new_style, steps, batch_size, window, lr, enc
     if new_style and not init:
         raise click.BadParameter("--new-style needs --init", param_hint="--new-style")
     torch.set_num_threads(threads)
-    train_set, val_set = open_dataset(data, "train"), open_dataset(data, "val")
-    clips = [train_set[i] for i in range(len(train_set))]
-    val = [val_set[i] for i in range(len(val_set))] if len(val_set) else None
-    if not clips:   # a layout without a train split: split automatically
-        everything = open_dataset(data, "all")
-        clips, val = [everything[i] for i in range(len(everything))], None
+    clips, val = open_dataset(data, "train"), open_dataset(data, "val")   # lazy: read clip by clip
+    if not len(clips):   # no train split in this folder: split automatically
+        clips, val = open_dataset(data, "all"), None
+    elif not len(val):
+        val = []
     cfg = TrainConfig(part, steps=steps, batch_size=batch_size, window=window, lr=lr, encoder=encoder,
                       channels=_channels(channels), styles=styles, seed=seed, val_every=val_every,
                       save_every=save_every, sampler=sampler, sample_steps=sample_steps, guidance=guidance,

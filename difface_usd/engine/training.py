@@ -96,7 +96,7 @@ def face_normalisation(clips: Sequence[Clip]) -> tuple[np.ndarray, float]:
     """Template (first clip's) and the global RMS of displacements from each clip's own template."""
     template = _template(clips[0])
     total, count = 0.0, 0
-    for clip in clips:
+    for clip in each_clip(clips):
         disp = _clip_track(clip, "face") - _template(clip)
         total += float(np.square(disp, dtype=np.float64).sum())
         count += disp.size
@@ -104,8 +104,18 @@ def face_normalisation(clips: Sequence[Clip]) -> tuple[np.ndarray, float]:
 
 
 def head_normalisation(clips: Sequence[Clip]) -> tuple[np.ndarray, np.ndarray]:
-    poses = np.concatenate([_clip_track(c, "head") for c in clips]).astype(np.float64)
+    poses = np.concatenate([_clip_track(c, "head") for c in each_clip(clips)]).astype(np.float64)
     return poses.mean(0).astype(np.float32), np.maximum(poses.std(0), HEAD_STD_FLOOR).astype(np.float32)
+
+
+def each_clip(clips: Sequence[Clip]):
+    """Clips one at a time by index (a lazy ``MotionDataset`` reads each on demand)."""
+    return (clips[i] for i in range(len(clips)))
+
+
+def _subjects(clips: Sequence[Clip]) -> set[str]:
+    known = getattr(clips, "subjects", None)
+    return set(known) if known is not None else {c.subject for c in each_clip(clips)}
 
 
 def _template(clip: Clip) -> np.ndarray:
@@ -118,7 +128,7 @@ def prepare_clips(clips: Sequence[Clip], part: str, encoder, norm: dict, styles:
     from .audio import encode_clip
 
     out = []
-    for clip in clips:
+    for clip in each_clip(clips):
         track = _clip_track(clip, part)
         n = track.shape[0]
         if part == "face":
@@ -208,7 +218,7 @@ def diffusion_loss(model: Denoiser, batch: dict, schedule: NoiseSchedule, cfg: T
 
 def _split(clips: Sequence[Clip]) -> tuple[list[Clip], list[Clip]]:
     """Clips marked ``meta['split'] == 'val'`` validate; otherwise every tenth clip (at least one)."""
-    clips = list(clips)
+    clips = list(each_clip(clips))
     marked = [c for c in clips if c.meta.get("split") == "val"]
     if marked:
         return [c for c in clips if c.meta.get("split") != "val"], marked
@@ -258,7 +268,7 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
     if val_clips is None:
         train_clips, val_clips = _split(clips)
     else:
-        train_clips, val_clips = list(clips), list(val_clips)
+        train_clips = clips   # lazy datasets stay lazy: each clip is read when it is prepared
     if not train_clips:
         raise DifaceError("the training set is empty")
     fps = float(train_clips[0].fps)
@@ -283,7 +293,7 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
         encoder = get_encoder(enc_name, **enc_cfg)
     else:
         encoder = get_encoder(cfg.encoder, **cfg.encoder_config)
-        styles = sorted({c.subject for c in train_clips}) if cfg.styles else []
+        styles = sorted(_subjects(train_clips)) if cfg.styles else []
         with torch.random.fork_rng():   # initial weights depend on the seed only
             torch.manual_seed(cfg.seed)
             model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
