@@ -36,6 +36,9 @@ def test_files_are_safetensors_and_json_not_pickles(tmp_path):
     json.loads(st.read_bytes()[8:8 + header_len])   # a safetensors header is JSON
     assert json.loads(js.read_text())["format"] == "difface-model"
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert st.stat().st_mode & 0o777 == 0o666 & ~umask    # not mkstemp's private 0600
 
 
 def test_missing_and_corrupt_files_name_the_path(tmp_path):
