@@ -8,7 +8,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
+import secrets
 from pathlib import Path
 
 import numpy as np
@@ -44,25 +44,19 @@ def paths_for(path: str | os.PathLike) -> tuple[Path, Path]:
 
 
 def _atomic(dest: Path, write) -> None:
+    """``write(tmp_path)`` into a new file beside ``dest``, then rename it over ``dest``."""
+    tmp = dest.with_name(f".{dest.name}.{secrets.token_hex(6)}.tmp")
     try:
         dest.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
+        os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))   # umask applies (mkstemp: 0600)
     except OSError as exc:
         raise OutputError(f"cannot write {dest}: {exc.strerror or exc}") from exc
-    os.close(fd)
     try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())   # mkstemp makes 0600 files; models are shared on farms
+        write(str(tmp))
         os.replace(tmp, dest)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor], config: dict) -> None:
