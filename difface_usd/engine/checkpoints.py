@@ -48,11 +48,13 @@ def _atomic(dest: Path, write) -> None:
     tmp = dest.with_name(f".{dest.name}.{secrets.token_hex(6)}.tmp")
     try:
         dest.parent.mkdir(parents=True, exist_ok=True)
-        os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))   # umask applies (mkstemp: 0600)
+        os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+        mode = tmp.stat().st_mode & 0o777   # 0666 less the umask: models are shared (mkstemp gives 0600)
     except OSError as exc:
         raise OutputError(f"cannot write {dest}: {exc.strerror or exc}") from exc
     try:
         write(str(tmp))
+        os.chmod(tmp, mode)                  # writers such as safetensors may recreate the file 0600
         os.replace(tmp, dest)
     except BaseException:
         tmp.unlink(missing_ok=True)
