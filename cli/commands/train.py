@@ -30,6 +30,10 @@ def _channels(value: str | None):
 @click.option("--encoder", default="whisper-tiny.en", show_default=True, help="Audio encoder name.")
 @click.option("--channels", help="Trunk channels per level, e.g. 64,128,256.")
 @click.option("--styles/--no-styles", default=False, help="One style vector per training subject.")
+@click.option("--closure-weight", type=float, default=5.0, show_default=True,
+              help="Face: loss weight of frames inside p/b/m phonemes (when the data has timings).")
+@click.option("--audio-dropout", type=float, default=0.1, show_default=True,
+              help="Share of samples trained without audio (what classifier-free guidance needs).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--val-every", type=int, default=100, show_default=True)
 @click.option("--save-every", type=int, default=500, show_default=True)
@@ -40,7 +44,7 @@ def _channels(value: str | None):
 @click.option("--threads", type=int, default=2, show_default=True, help="torch CPU threads.")
 @click.option("--json", "as_json", is_flag=True, help="No progress bar; print a JSON summary.")
 def command(part, data, out, init, new_style, steps, batch_size, window, lr, encoder, channels, styles,
-            seed, val_every, save_every, sampler, sample_steps, guidance, threads, as_json):
+            closure_weight, audio_dropout, seed, val_every, save_every, sampler, sample_steps, guidance, threads, as_json):
     from difface_usd.engine.training import TrainConfig, read_config, train   # before torch: sets OpenMP policy
 
     import torch
@@ -56,7 +60,8 @@ def command(part, data, out, init, new_style, steps, batch_size, window, lr, enc
     elif not len(val):
         val = []
     cfg = TrainConfig(part, steps=steps, batch_size=batch_size, window=window, lr=lr, encoder=encoder,
-                      channels=_channels(channels), styles=styles, seed=seed, val_every=val_every,
+                      channels=_channels(channels), styles=styles, closure_weight=closure_weight,
+                      audio_dropout=audio_dropout, seed=seed, val_every=val_every,
                       save_every=save_every, sampler=sampler, sample_steps=sample_steps, guidance=guidance,
                       init=init, new_style=new_style)
     path = train(clips, out, cfg, val_clips=val, progress=not as_json,
