@@ -126,16 +126,40 @@ def matmul_rate(vertices: int, dtype=torch.float32) -> float:
     return 2.0 * 1024 * vertices * 3 * 64 * n / (time.perf_counter() - t0) / 1e9
 
 
+def save_pair(face, head, folder: Path) -> None:
+    """Checkpoints for the benchmark models, so the memory runs go through ``synthesize``."""
+    from difface_usd.engine.audio import get_encoder
+    from difface_usd.engine.checkpoints import save_model
+
+    encoder = get_encoder("whisper-tiny.en")
+    common = {"fps": FPS, "styles": [], "diffusion": {"n_steps": 500},
+              "audio_encoder": {"name": encoder.name, "config": encoder.config()}}
+    template = torch.zeros(face.n_vertices, 3)
+    save_model(folder / "face", face, {**common, "part": "face", "normalisation": {"scale": 0.001},
+                                       "defaults": {"sampler": "ddpm", "steps": 500, "guidance": 0.5}},
+               {"template": template})
+    save_model(folder / "head", head, {**common, "part": "head", "normalisation": {"mean": [0.0] * 3, "std": [0.1] * 3},
+                                       "defaults": {"sampler": "ddpm", "steps": 500, "guidance": 1.0}})
+
+
 def peak_rss_child(seconds: float, vertices: int, threads: int) -> None:
-    """Child process: encode (when Whisper is available) and sample face + head, print peak RSS."""
+    """Child process: ``synthesize`` a clip of ``seconds`` (Whisper encoding, face and head; two
+    DDPM steps, since memory does not grow with the step count) and print its peak RSS."""
+    import tempfile
+
+    from difface_usd.engine.api import synthesize
+
     torch.set_num_threads(threads)
-    frames = int(round(seconds * FPS))
-    face, head = build(vertices)
-    status = audio_encoding(seconds)
-    run_part(face, frames, "ddpm", 2, 0.5)
-    run_part(head, frames, "ddpm", 2, 1.0)
-    print(json.dumps({"peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                      "audio": status}))
+    sr = 16000
+    t = np.arange(int(seconds * sr)) / sr
+    wav = (0.3 * np.sin(2 * np.pi * 180 * t) * (0.5 + 0.5 * np.sin(2 * np.pi * 4 * t))).astype(np.float32)
+    with tempfile.TemporaryDirectory() as folder:
+        save_pair(*build(vertices), Path(folder))
+        t0 = time.perf_counter()
+        out = synthesize((wav, sr), model=folder, steps=2)
+        elapsed = time.perf_counter() - t0
+    print(json.dumps({"peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+                      "frames": int(out.face.shape[1]), "seconds_2_steps": round(elapsed, 1)}))
 
 
 def main() -> None:
@@ -179,7 +203,7 @@ def main() -> None:
         out = subprocess.run([sys.executable, __file__, "--child-rss", str(s), "--threads", str(args.threads),
                               "--vertices", str(vertices)], capture_output=True, text=True)
         line = out.stdout.strip().splitlines()[-1] if out.returncode == 0 else f"failed: {out.stderr[-200:]}"
-        print(f"peak RSS, {s:g} s clip (encode + face + head sampling): {line}")
+        print(f"peak RSS, {s:g} s clip (synthesize: Whisper encoding + face + head): {line}")
 
     print()
     per_face, once_face = count_flops(face, frames, 0.5)
