@@ -5,7 +5,7 @@ BIN      = $(VENV)/bin
 STAMP    = $(VENV)/.installed
 export OPENBLAS_NUM_THREADS ?= 2
 
-.PHONY: venv test demo bench schemas asset docs clean
+.PHONY: venv test demo bench schemas clean
 
 venv: $(STAMP)
 
@@ -21,10 +21,12 @@ test: venv
 	$(BIN)/python -m pytest -q tests
 
 demo: venv
-	$(BIN)/difface demo --out demo_out
+	$(BIN)/difface demo --out demo_out --force
 
 bench: venv
 	$(BIN)/python benchmarks/bench_engine.py
+	$(BIN)/python benchmarks/audio_encoders.py
+	$(BIN)/python benchmarks/bench_preview.py
 
 schemas: venv
 	$(BIN)/python -m pxr.Usd.usdGenSchema usd_schemas/schema.usda usd_schemas
