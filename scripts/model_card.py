@@ -1,0 +1,148 @@
+"""Measure the figures of docs/model_card.md for a pair of trained models.
+
+    .venv/bin/python scripts/model_card.py --data /work/corpus [--model DIR] [--out docs/model_card]
+
+Writes ``<out>.json`` (every figure, with the settings that produced it) and ``<out>_sweep.svg``
+(Lip-Sync and Div^L against the guidance scale, like the paper's Fig. 8), and prints the tables.
+Figures: the guidance sweep on the test split and on the held-out TTS voice, one row at the
+paper's sampling setting (ancestral, 500 steps), and head keyframe / in-between edit accuracy.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from difface_usd import evaluation, metrics
+from difface_usd.datasets import open_dataset
+
+
+def sweep(models, data: str, split: str, scales, samples: int, steps: int, sampler: str, limit: int | None):
+    dataset = open_dataset(data, split=split)
+    t0 = time.perf_counter()
+    reports = evaluation.guidance_sweep(models, dataset, scales, samples=samples, steps=steps,
+                                        sampler=sampler, limit=limit)
+    return {"split": split, "clips": min(len(dataset), limit or len(dataset)), "samples": samples,
+            "sampler": sampler, "steps": steps, "seconds": round(time.perf_counter() - t0, 1),
+            "rows": [{"guidance": r.guidance, **r.summary()} for r in reports]}
+
+
+def head_edit_accuracy(models, data: str, split: str, limit: int, steps: int | None, sampler: str | None):
+    """Keyframes every 30 frames, and an in-between (middle half regenerated), from ground-truth heads.
+
+    Reports the worst angle between result and keyframe (degrees), and the seam: the largest
+    frame-to-frame step at the mask boundaries divided by the clip's 99th-percentile step.
+    """
+    from difface_usd.engine.api import Edits, synthesize
+
+    dataset = open_dataset(data, split=split)
+    out = {"keyframe": {"max_err_deg": 0.0, "seam_ratio": 0.0}, "in_between": {"max_err_deg": 0.0, "seam_ratio": 0.0},
+           "clips": 0, "steps": steps, "sampler": sampler}
+    for i in range(min(limit, len(dataset))):
+        clip = dataset[i]
+        gt = clip.head.astype(np.float32)
+        n = len(gt)
+        masks = {"keyframe": np.zeros(n, bool), "in_between": np.ones(n, bool)}
+        masks["keyframe"][::30] = True
+        masks["in_between"][n // 4: 3 * n // 4] = False
+        for kind, mask in masks.items():
+            res = synthesize((clip.audio, clip.sample_rate), model=models, seed=i, parts=("head",),
+                             steps=steps, sampler=sampler, edits=Edits(head_values=gt, head_mask=mask))
+            head = res.head[0][:n]
+            err = metrics.rotation_angle_deg(head[mask], gt[mask]).max()
+            step = metrics.rotation_angle_deg(head[1:], head[:-1])
+            boundary = np.flatnonzero(mask[1:] != mask[:-1])
+            typical = max(np.percentile(step, 99), 1e-6)
+            seam = step[boundary].max() / typical if len(boundary) else 0.0
+            rec = out[kind]
+            rec["max_err_deg"] = max(rec["max_err_deg"], float(err))
+            rec["seam_ratio"] = max(rec["seam_ratio"], float(seam))
+        out["clips"] += 1
+    return out
+
+
+def sweep_svg(sweeps: list[dict], path: Path) -> None:
+    """Lip-Sync (left axis) and Div^L (right axis) against s, one pair of lines per split."""
+    w, h, pad = 560, 340, 56
+    colours = ["#1f77b4", "#d62728", "#2ca02c"]
+    parts = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" '
+             f'font-size="12"><rect width="{w}" height="{h}" fill="white"/>']
+    ls_max = max(r["lip_sync_mm"] for s in sweeps for r in s["rows"]) * 1.1
+    dv_max = max(r.get("div_l_mm", 0.0) for s in sweeps for r in s["rows"]) * 1.1 or 1.0
+
+    def xy(s, v, vmax):
+        return pad + s * (w - 2 * pad), h - pad - v / vmax * (h - 2 * pad)
+
+    parts.append(f'<line x1="{pad}" y1="{h-pad}" x2="{w-pad}" y2="{h-pad}" stroke="black"/>')
+    parts.append(f'<line x1="{pad}" y1="{pad}" x2="{pad}" y2="{h-pad}" stroke="black"/>')
+    parts.append(f'<line x1="{w-pad}" y1="{pad}" x2="{w-pad}" y2="{h-pad}" stroke="black"/>')
+    for k in range(6):
+        s = k / 5
+        x, _ = xy(s, 0, 1)
+        parts.append(f'<text x="{x:.0f}" y="{h-pad+16}" text-anchor="middle">{s:.1f}</text>')
+        _, y = xy(0, ls_max * k / 5, ls_max)
+        parts.append(f'<text x="{pad-6}" y="{y+4:.0f}" text-anchor="end">{ls_max*k/5:.1f}</text>')
+        parts.append(f'<text x="{w-pad+6}" y="{y+4:.0f}">{dv_max*k/5:.2f}</text>')
+    parts.append(f'<text x="{w/2}" y="{h-12}" text-anchor="middle">guidance scale s</text>')
+    parts.append(f'<text x="14" y="{h/2}" transform="rotate(-90 14 {h/2})" text-anchor="middle">'
+                 'Lip-Sync (mm, solid)</text>')
+    parts.append(f'<text x="{w-10}" y="{h/2}" transform="rotate(90 {w-10} {h/2})" text-anchor="middle">'
+                 'Div^L (mm, dashed)</text>')
+    for c, s in zip(colours, sweeps):
+        rows = sorted(s["rows"], key=lambda r: r["guidance"])
+        for key, vmax, dash in (("lip_sync_mm", ls_max, ""), ("div_l_mm", dv_max, ' stroke-dasharray="5,4"')):
+            pts = " ".join("%.1f,%.1f" % xy(r["guidance"], r.get(key, 0.0), vmax) for r in rows)
+            parts.append(f'<polyline points="{pts}" fill="none" stroke="{c}" stroke-width="2"{dash}/>')
+        y = pad - 30 + 14 * sweeps.index(s)
+        parts.append(f'<text x="{pad+8}" y="{y}" fill="{c}">{s["split"]}</text>')
+    parts.append("</svg>")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(parts) + "\n")
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="corpus folder (difface corpus build)")
+    ap.add_argument("--model", default=None, help="model folder (default: the shipped models)")
+    ap.add_argument("--out", default="docs/model_card", help="output stem for .json and _sweep.svg")
+    ap.add_argument("--scales", default="0,0.1,0.3,0.5,0.7,1.0")
+    ap.add_argument("--samples", type=int, default=3)
+    ap.add_argument("--steps", type=int, default=50, help="DDIM steps for the sweep")
+    ap.add_argument("--limit", type=int, default=None, help="clips per split (default: all)")
+    ap.add_argument("--paper-limit", type=int, default=8, help="clips for the 500-step ancestral row")
+    ap.add_argument("--head-limit", type=int, default=12)
+    args = ap.parse_args(argv)
+
+    from difface_usd.engine.api import load_models
+
+    models = load_models(args.model)
+    scales = [float(s) for s in args.scales.split(",")]
+    result = {"model": {p: {"path": str(models.get(p).path), "sha256": models.get(p).sha256,
+                            "training": models.get(p).config.get("training", {})} for p in ("face", "head")},
+              "command": "python scripts/model_card.py " + " ".join(argv if argv is not None else sys.argv[1:])}
+    result["sweeps"] = [sweep(models, args.data, split, scales, args.samples, args.steps, "ddim", args.limit)
+                        for split in ("test", "unseen_voice")]
+    paper_s = float(models.face.config["defaults"]["guidance"])
+    result["paper_setting"] = [sweep(models, args.data, split, [paper_s], 2, 500, "ddpm", args.paper_limit)
+                               for split in ("test", "unseen_voice")]
+    result["head_edits"] = {split: head_edit_accuracy(models, args.data, split, args.head_limit, None, None)
+                            for split in ("test", "unseen_voice")}
+
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".json.tmp")
+    tmp.write_text(json.dumps(result, indent=2) + "\n")
+    os.replace(tmp, out.with_name(out.name + ".json"))
+    sweep_svg(result["sweeps"], out.with_name(out.name + "_sweep.svg"))
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
