@@ -1,0 +1,58 @@
+"""The shipped default models: found with no model argument, compact, and lip motion that follows speech.
+
+The demo line (festival CMU SLT saying a sentence from outside the corpus' sentence pools) comes
+with its phone timings, so the checks compare the generated mouth with what was said.
+"""
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import difface_usd
+from difface_usd import metrics
+from difface_usd.assets import default_head
+
+DATA = Path(difface_usd.__file__).parent / "data"
+MODELS = DATA / "models"
+LINE = DATA / "demo" / "line.wav"
+OPEN_VOWELS = {"aa", "ae", "ah", "ao", "aw", "ay"}
+
+
+@pytest.fixture(scope="module")
+def takes():
+    return difface_usd.synthesize(str(LINE), seed=0, samples=2, sampler="ddim", steps=25, guidance=1.0)
+
+
+def test_models_are_safetensors_within_20_mb():
+    for part in ("face", "head"):
+        st = MODELS / f"{part}.safetensors"
+        assert st.stat().st_size <= 20 * 2**20
+        config = json.loads((MODELS / f"{part}.json").read_text())
+        assert config["part"] == part and config["fps"] == 30.0
+    face = json.loads((MODELS / "face.json").read_text())
+    assert face["template_sha256"] == default_head().sha256 or face["n_vertices"] == len(default_head().points)
+
+
+def test_default_synthesis_uses_the_shipped_models(takes):
+    for part in ("face", "head"):
+        digest = hashlib.sha256((MODELS / f"{part}.safetensors").read_bytes()).hexdigest()
+        assert digest in json.dumps(takes.provenance["parts"][part])
+    head = default_head()
+    n = round(5.67 * 30)
+    assert takes.face.shape == (2, n, len(head.points), 3) and takes.face.dtype == np.float32
+    assert takes.head.shape == (2, n, 3)
+    assert not np.array_equal(takes.face[0], takes.face[1])      # two different takes
+
+
+def test_lips_close_on_bilabials_and_open_on_vowels(takes):
+    head = default_head()
+    phones = json.loads(LINE.with_suffix(".json").read_text())["phonemes"]
+    up, lo = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
+    for face in takes.face:
+        assert metrics.bilabial_closure_rate(face, up, lo, phones, takes.fps) >= 0.8
+        aperture = metrics.lip_aperture(face, up, lo)
+        mid = lambda labels: [aperture[min(len(aperture) - 1, int((s + e) / 2 * takes.fps))]
+                              for lab, s, e in phones if lab.lower().rstrip("012") in labels]
+        assert np.median(mid(OPEN_VOWELS)) > 2 * np.median(mid({"p", "b", "m"}))
