@@ -209,12 +209,18 @@ def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
 
 
 def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict) -> dict:
-    """customLayerData["difface"] of a result: the first target's settings, every target's engine record."""
+    """customLayerData["difface"] of a result: the first target's settings, every target's engine record.
+
+    sampler / steps / guidance are the values the engine actually used for the first target (its
+    face part, else its head), not the authored "model default" sentinels.
+    """
     first = plans[0].target.settings
+    parts = engine[plans[0].target.driver]["engine"]["parts"]
+    used = parts.get("face") or parts["head"]
     return {
         "toolVersion": __version__, "requestHash": request, "modelHash": model_hashes[first.model or ""],
-        "seed": first.seed, "samples": first.samples, "sampler": first.sampler or "default",
-        "steps": first.steps or 0, "guidance": -1.0 if first.guidance is None else first.guidance,
+        "seed": first.seed, "samples": first.samples, "sampler": used["sampler"],
+        "steps": int(used["steps"]), "guidance": float(used["guidance"]),
         "audioHash": plans[0].target.audio.sha256 if plans[0].target.audio else "",
         "stage": stage.GetRootLayer().realPath,
         "appliedEdits": [e.key for p in plans for e in p.edits],

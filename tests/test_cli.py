@@ -9,6 +9,7 @@ from click.testing import CliRunner
 from pxr import Sdf, Usd
 
 from difface_cli.main import cli
+from difface_usd.assets import default_head
 from difface_usd.errors import TopologyError
 from helpers_usd import composed_points, digest_files, tiny_head, tiny_model, tiny_shot, write_wav  # noqa: F401
 
@@ -117,7 +118,6 @@ def test_synth_failure_leaves_nothing(tmp_path, tiny_model):
 def test_demo_on_the_default_head(tmp_path):
     """`difface demo` end to end (no render): needs a model of the default head's size, trained here."""
     from difface_cli.commands.demo import demo_audio
-    from difface_usd.assets import default_head
     from difface_usd.engine.training import TrainConfig, train
     from helpers_engine import make_dataset
 
@@ -139,8 +139,15 @@ def test_demo_on_the_default_head(tmp_path):
 
 
 def test_validate_and_env_stay_light(tmp_path):
-    """No torch for the commands a launcher or a pre-flight check runs."""
-    shot = tiny_shot(tmp_path)
+    """No torch for the commands a launcher or a pre-flight check runs.
+
+    The shot is on the default head, so it also validates cleanly against the shipped models.
+    """
+    from difface_usd.stage.shot import write_head_asset, write_shot
+
+    head = default_head()
+    asset = write_head_asset(tmp_path / "head.usda", head.points, head.faces, head.pivot)
+    shot = write_shot(tmp_path / "shot.usda", asset, audio=str(write_wav(tmp_path / "line.wav")), duration=2.0)
     code = ("import sys\nfrom click.testing import CliRunner\nfrom difface_cli.main import cli\n"
             f"r1 = CliRunner().invoke(cli, ['validate', {str(shot)!r}])\nr2 = CliRunner().invoke(cli, ['env'])\n"
             "print(r1.exit_code, r2.exit_code, 'torch' in sys.modules)")
