@@ -198,3 +198,24 @@ def test_unwritable_output_fails_fast_with_a_named_path(tmp_path):
                           capture_output=True, text=True)
     assert done.returncode == 2 and f"difface: error: {blocker / 'c'}" in done.stderr
     assert blocker.read_text() == "x"
+
+
+def test_style_ambiguity_floor_grows_with_the_spread_of_styles(tmp_path):
+    """The Lip-Sync floor re-animates the test clip with the train actors' styles: the same style
+    gives (almost) the clip itself, a far-off amplitude a clearly larger DTW."""
+    from difface_usd.corpus.stats import style_ambiguity
+
+    def floor_with(train_style):
+        root = tmp_path / str(len(list(tmp_path.iterdir())))
+        shutil.copytree(SAMPLE, root)
+        manifest = json.loads((root / "manifest.json").read_text())
+        manifest["actors"]["actor00"]["style"] = train_style
+        (root / "manifest.json").write_text(json.dumps(manifest))
+        return style_ambiguity(root, "test")["lip_sync_floor_mm"]
+
+    actors = json.loads((SAMPLE / "manifest.json").read_text())["actors"]
+    same = floor_with(dict(actors["actor01"]["style"], target_jitter=0.0))
+    wide = floor_with(dict(actors["actor01"]["style"], target_jitter=0.0, amplitude=0.6, jaw=0.6))
+    assert 0.0 <= same < 0.35 and wide > 3 * same + 0.3
+    with pytest.raises(ValueError, match="no unaugmented 'val' clips"):
+        style_ambiguity(SAMPLE, "val")

@@ -57,7 +57,11 @@ def demo_clip(out) -> None:
 @command.command("stats")
 @click.option("--data", required=True, type=click.Path(exists=True, file_okay=False), help="A built corpus folder.")
 def stats(data) -> None:
-    """Print size, durations, timing agreement and ground-truth lip closures of a corpus (JSON)."""
-    from difface_usd.corpus.stats import corpus_stats
+    """Print size, durations, timing agreement, ground-truth lip closures and the style-ambiguity
+    Lip-Sync floor of the held-out splits (JSON)."""
+    from difface_usd.corpus.stats import corpus_stats, style_ambiguity
 
-    click.echo(json.dumps(corpus_stats(data), indent=1, sort_keys=True))
+    out = corpus_stats(data)
+    held_out = sorted(s for s in out["summary"]["splits"] if s in ("test", "unseen_voice"))
+    out["style_ambiguity"] = {split: style_ambiguity(data, split) for split in held_out}
+    click.echo(json.dumps(out, indent=1, sort_keys=True))

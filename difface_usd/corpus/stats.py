@@ -39,3 +39,43 @@ def corpus_stats(root: str | Path) -> dict:
     out["head_rotation_deg"] = {"median": round(float(np.median(angles)), 2),
                                 "p95": round(float(np.percentile(angles, 95)), 2), "max": round(float(angles.max()), 2)}
     return out
+
+
+def style_ambiguity(root: str | Path, split: str = "test", clips: int | None = None) -> dict:
+    """How much of Lip-Sync no style-free model can remove: each clip's own phone timeline re-animated
+    with the style of every train actor, DTW Lip-Sync (mm) against the clip's ground truth.
+
+    The timeline is audible, the actor's style is not; so this is a floor for a model that hears
+    the clip but never saw its actor (the corpus issue asks Lip-Sync at s = 1 to be at most half the
+    unconditional figure, which needs this floor well below that).
+    """
+    from difface_usd.corpus.rig import speech_weights
+    from difface_usd.corpus.style import SpeakingStyle
+    from difface_usd.metrics import dtw_distance
+
+    root = Path(root)
+    manifest = read_manifest(root)
+    head = default_head()
+    basis = head.basis().reshape(len(head.blendshapes), -1)
+    upper, lower = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
+    train_styles = [SpeakingStyle(**a["style"]) for a in manifest["actors"].values() if a["split"] == "train"]
+    chosen = [c for c in manifest["clips"] if c["split"] == split and c["augmentation"]["kind"] == "none"]
+    chosen = chosen[:clips] if clips else chosen
+    if not chosen or not train_styles:
+        raise ValueError(f"{root}: no unaugmented '{split}' clips or no train actors")
+
+    def aperture(weights):
+        verts = (np.clip(weights, 0.0, 1.0) @ basis).reshape(len(weights), -1, 3) + head.points
+        return lip_aperture(verts, upper, lower)
+
+    floors = []
+    for clip in chosen:
+        motion = read_clip_motion(root / clip["motion"])
+        truth = aperture(motion["weights"])
+        fps = float(motion["fps"])
+        per_style = [dtw_distance(truth, aperture(speech_weights(motion["phones"], len(truth), fps, style,
+                                                                 np.random.default_rng(0)))) / len(truth)
+                     for style in train_styles]
+        floors.append(float(np.mean(per_style)))
+    return {"split": split, "clips": len(chosen), "train_styles": len(train_styles),
+            "lip_sync_floor_mm": round(float(np.mean(floors)), 3)}

@@ -27,7 +27,7 @@ class SpeakingStyle:
     def sample(cls, rng: np.random.Generator) -> "SpeakingStyle":
         u = lambda lo, hi: float(rng.uniform(lo, hi))
         return cls(
-            amplitude=u(0.75, 1.25), jaw=u(0.75, 1.3), anticipation_s=u(0.04, 0.11), carryover_s=u(0.03, 0.08),
+            amplitude=u(0.9, 1.1), jaw=u(0.9, 1.1), anticipation_s=u(0.04, 0.11), carryover_s=u(0.03, 0.08),
             width=u(0.8, 1.25), asymmetry=u(-0.2, 0.2), smile_bias=u(0.0, 0.25), press_bias=u(0.0, 0.2),
             visual_lead_s=u(0.0, 0.03), target_jitter=u(0.05, 0.15), blink_per_min=u(8.0, 26.0),
             brow_activity=u(0.1, 1.0), head_amplitude=u(0.5, 1.6), head_drift=u(0.4, 1.5),
