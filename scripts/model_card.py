@@ -32,18 +32,37 @@ def sweep(models, data: str, split: str, scales, samples: int, steps: int, sampl
             "rows": [{"guidance": r.guidance, **r.summary()} for r in reports]}
 
 
-def head_edit_accuracy(models, data: str, split: str, limit: int, steps: int | None, sampler: str | None):
-    """Keyframes every 30 frames, and an in-between (middle half regenerated), from ground-truth heads.
+def seam_figures(head: np.ndarray, mask: np.ndarray) -> dict:
+    """Frame-to-frame rotation (degrees) at the steps that enter or leave a known frame, against the
+    other steps of the same clip: ``ratio`` = mean boundary step / mean interior step (1 = the
+    boundaries move like the rest of the clip) and ``peak`` = largest boundary step / the interior
+    steps' 99th percentile."""
+    step = metrics.rotation_angle_deg(head[1:], head[:-1])
+    at = np.zeros(len(step), bool)
+    at[np.flatnonzero(mask[1:] != mask[:-1])] = True
+    if not at.any() or at.all():
+        return {"ratio": float("nan"), "peak": float("nan")}
+    interior = step[~at]
+    return {"ratio": float(step[at].mean() / max(interior.mean(), 1e-9)),
+            "peak": float(step[at].max() / max(np.percentile(interior, 99), 1e-9))}
 
-    Reports the worst angle between result and keyframe (degrees), and the seam: the largest
-    frame-to-frame step at the mask boundaries divided by the clip's 99th-percentile step.
+
+def head_edit_accuracy(models, data: str, split: str, limit: int, steps: int | None, sampler: str | None):
+    """Keyframes every 30 frames, and an in-between (middle half regenerated), from ground-truth heads,
+    with the default edit blend and with pasting only (blend 0).
+
+    Reports the worst angle between result and keyframe (degrees) and the seam figures of
+    ``seam_figures`` (mean ratio and worst peak over clips), beside the same figures of the ground
+    truth itself at the same boundaries (what a seamless result looks like).
     """
-    from difface_usd.engine.api import Edits, synthesize
+    from difface_usd.engine.api import EDIT_BLEND_S, Edits, synthesize
 
     dataset = open_dataset(data, split=split)
-    out = {"keyframe": {"max_err_deg": 0.0, "seam_ratio": 0.0}, "in_between": {"max_err_deg": 0.0, "seam_ratio": 0.0},
-           "clips": 0, "steps": steps, "sampler": sampler}
-    for i in range(min(limit, len(dataset))):
+    variants = {"blend": None, "paste_only": 0.0}
+    kinds = ("keyframe", "in_between")
+    acc = {k: {v: {"err": [], "ratio": [], "peak": []} for v in (*variants, "ground_truth")} for k in kinds}
+    n_clips = min(limit, len(dataset))
+    for i in range(n_clips):
         clip = dataset[i]
         gt = clip.head.astype(np.float32)
         n = len(gt)
@@ -51,18 +70,26 @@ def head_edit_accuracy(models, data: str, split: str, limit: int, steps: int | N
         masks["keyframe"][::30] = True
         masks["in_between"][n // 4: 3 * n // 4] = False
         for kind, mask in masks.items():
-            res = synthesize((clip.audio, clip.sample_rate), model=models, seed=i, parts=("head",),
-                             steps=steps, sampler=sampler, edits=Edits(head_values=gt, head_mask=mask))
-            head = res.head[0][:n]
-            err = metrics.rotation_angle_deg(head[mask], gt[mask]).max()
-            step = metrics.rotation_angle_deg(head[1:], head[:-1])
-            boundary = np.flatnonzero(mask[1:] != mask[:-1])
-            typical = max(np.percentile(step, 99), 1e-6)
-            seam = step[boundary].max() / typical if len(boundary) else 0.0
-            rec = out[kind]
-            rec["max_err_deg"] = max(rec["max_err_deg"], float(err))
-            rec["seam_ratio"] = max(rec["seam_ratio"], float(seam))
-        out["clips"] += 1
+            for name, fig in seam_figures(gt, mask).items():
+                acc[kind]["ground_truth"][name].append(fig)
+            for variant, blend in variants.items():
+                res = synthesize((clip.audio, clip.sample_rate), model=models, seed=i, parts=("head",),
+                                 steps=steps, sampler=sampler,
+                                 edits=Edits(head_values=gt, head_mask=mask, head_blend_s=blend))
+                head = res.head[0][:n]
+                rec = acc[kind][variant]
+                rec["err"].append(float(metrics.rotation_angle_deg(head[mask], gt[mask]).max()))
+                for name, fig in seam_figures(head, mask).items():
+                    rec[name].append(fig)
+    out = {"clips": n_clips, "steps": steps, "sampler": sampler, "blend_s": EDIT_BLEND_S["head"]}
+    for kind in kinds:
+        out[kind] = {}
+        for variant, rec in acc[kind].items():
+            fig = {"seam_ratio": round(float(np.nanmean(rec["ratio"])), 3),
+                   "seam_peak_max": round(float(np.nanmax(rec["peak"])), 3)}
+            if rec["err"]:
+                fig["max_err_deg"] = round(max(rec["err"]), 4)
+            out[kind][variant] = fig
     return out
 
 

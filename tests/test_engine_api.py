@@ -89,19 +89,30 @@ def test_head_in_between_holds_and_blends_without_a_seam(models, index):
 
 
 @pytest.mark.parametrize("index", [61, 62, 63])
-def test_head_keyframes_pull_their_neighbours(models, index):
-    """Sparse keyframes (every 30th frame, unseen clips) hold exactly and bend the motion around
-    them: the frames before a keyframe move towards it compared with an unedited sample of the
-    same seed. (They do not blend seamlessly with a briefly trained model; see docs/engine.md.)"""
+def test_head_keyframes_hold_and_join_the_motion_without_a_seam(models, index):
+    """Sparse keyframes (every 30th frame, unseen clips, a model trained for seconds): they hold
+    exactly, bend the motion towards them, and the step into and out of each is no larger than the
+    clip's own 95th-percentile step. Pasting alone (blend 0) leaves a jump there."""
     c = make_clip(index, seconds=3.0)
     mask = np.arange(c.n_frames) % 30 == 0
+    keys = np.nonzero(mask)[0][1:]
     kw = dict(samples=3, steps=50, sampler="ddpm", parts=("head",))
     edited = _synth(models, c, edits=Edits(head_values=c.head, head_mask=mask), **kw).head
+    pasted = _synth(models, c, edits=Edits(head_values=c.head, head_mask=mask, head_blend_s=0.0), **kw).head
     free = _synth(models, c, **kw).head
     assert np.degrees(np.abs(edited[:, mask] - c.head[mask]).max()) < 0.5
-    keys = np.nonzero(mask)[0][1:]
     gap = lambda h: np.abs(h[:, keys - 1] - c.head[keys]).mean()  # noqa: E731
     assert gap(edited) < 0.8 * gap(free)
+    typical = np.percentile(np.linalg.norm(np.diff(c.head, axis=0), axis=-1), 95)
+    seam = lambda h: np.linalg.norm(h[:, np.r_[keys - 1, keys]] - h[:, np.r_[keys, keys + 1]], axis=-1).max()  # noqa: E731
+    assert seam(edited) <= typical < seam(pasted), (seam(edited), typical, seam(pasted))
+
+
+def test_edit_blend_is_validated_and_recorded(models, clip):
+    with pytest.raises(EditError, match="head_blend_s"):
+        _synth(models, clip, parts=("head",), edits=Edits(head_blend_s=-1.0))
+    s = _synth(models, clip, parts=("head",), edits=Edits(head_blend_s=0.25))
+    assert s.provenance["parts"]["head"]["edit_blend_s"] == 0.25
 
 
 def test_unconditional_needs_frames(models):

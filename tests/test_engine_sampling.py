@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler
-from difface_usd.engine.sampling import CHUNK_FRAMES, guided_features, sample
+from difface_usd.engine.sampling import CHUNK_FRAMES, EditBlend, guided_features, sample
 from helpers_engine import random_face_model, one_thread  # noqa: F401 (autouse fixture)
 
 A = 80
@@ -84,7 +84,7 @@ def test_face_edit_mask_is_exact_in_model_space(sampler):
     assert not torch.equal(out[:, ~mask], free[:, ~mask])   # the edit steers the other frames
 
 
-@pytest.mark.parametrize("edited", [False, True])
+@pytest.mark.parametrize("edited", [False, True, "blend"])
 def test_encoder_space_sampler_matches_data_space_sampler(edited):
     """Tracking only W_e x_t is exact: from the same x_T, deterministic DDIM gives the same
     trajectory as updating the full-size x_t (to float rounding)."""
@@ -94,6 +94,7 @@ def test_encoder_space_sampler_matches_data_space_sampler(edited):
     if edited:
         kw["known"] = torch.randn(cond.n_frames, 60, generator=torch.Generator().manual_seed(5))
         kw["mask"] = torch.arange(cond.n_frames) % 7 == 0
+        kw["blend_frames"] = 5.0 if edited == "blend" else 0.0
     enc = _run(m, cond, sampler="ddim", x_T=x_T, space="encoder", **kw)
     data = _run(m, cond, sampler="ddim", x_T=x_T, space="data", **kw)
     torch.testing.assert_close(enc, data, rtol=1e-4, atol=1e-4)
@@ -117,3 +118,35 @@ def test_progress_is_reported_per_step():
     seen = []
     _run(m, cond, steps=5, progress=lambda d, n: seen.append((d, n)))
     assert seen == [(i, 5) for i in range(1, 6)]
+
+
+def test_edit_blend_weights_are_continuous_local_and_exact_on_known_frames():
+    mask = torch.zeros(100, dtype=torch.bool)
+    mask[[10, 14, 60]] = True
+    b = EditBlend(mask, radius=8)
+    w_l, w_r = b.w_l[:, 0], b.w_r[:, 0]
+    assert torch.equal(w_l[mask], torch.ones(3)) and torch.equal(w_r[mask], torch.zeros(3))
+    assert (w_l + w_r <= 1 + 1e-6).all() and (w_l >= 0).all() and (w_r >= 0).all()
+    assert w_l[:10].eq(0).all() and w_r[:3].eq(0).all() and w_r[3:10].gt(0).all()   # reaches 7 frames back
+    assert w_l[30:52].eq(0).all() and w_r[30:52].eq(0).all()                        # a long gap: model's own
+    assert w_l[68:].eq(0).all()
+    # a short gap hands over from one keyframe to the next without a step
+    per_frame = torch.stack([w_l, w_r], 1)
+    assert (per_frame[11:14] - per_frame[10:13]).abs().max() < 0.55
+    assert (w_l[61:69] - w_l[60:68]).abs().max() <= torch.pi / (2 * 8) + 1e-6
+    assert torch.equal(EditBlend(mask, radius=0).w_l[~mask, 0], torch.zeros(97))
+
+
+@pytest.mark.parametrize("space", ["encoder", "data"])
+def test_blended_edits_stay_exact_and_remove_the_jump_at_keyframes(space):
+    """A random model ignores the keyframes, so pasting leaves a jump next to each; the blend keeps
+    the keyframes exact and makes the neighbours meet them."""
+    m, cond, _ = _setup(frames=60)
+    known = torch.randn(cond.n_frames, 60, generator=torch.Generator().manual_seed(5)) * 3
+    mask = torch.arange(cond.n_frames) % 20 == 10
+    keys = torch.nonzero(mask).squeeze(1)
+    out = {r: _run(m, cond, sampler="ddim", known=known, mask=mask, blend_frames=r, space=space) for r in (0.0, 6.0)}
+    for r, x in out.items():
+        assert torch.equal(x[:, mask], known[mask].expand(2, -1, -1)), r
+    jump = {r: (x[:, keys + 1] - x[:, keys]).abs().mean() for r, x in out.items()}
+    assert jump[6.0] < 0.3 * jump[0.0]

@@ -19,6 +19,9 @@ from .sampling import sample
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 PARTS = ("face", "head")
+# How far (seconds) an edit's correction reaches around each known frame (sampling.EditBlend):
+# lips move phone by phone, so a face keyframe reaches about one syllable; the head moves slowly.
+EDIT_BLEND_S = {"face": 0.2, "head": 0.5}
 
 
 @dataclass
@@ -27,6 +30,8 @@ class Edits:
     face_mask: np.ndarray | None = None     # [F] bool, True = known (kept / keyframe)
     head_values: np.ndarray | None = None   # [F, 3] axis-angle radians
     head_mask: np.ndarray | None = None     # [F] bool
+    face_blend_s: float | None = None       # reach of a face correction around its known frame
+    head_blend_s: float | None = None       # (seconds; None = EDIT_BLEND_S, 0 = paste only)
 
 
 @dataclass
@@ -154,6 +159,14 @@ def _check_mask(values, mask, n_frames: int, shape_tail: tuple, name: str):
     return values, mask
 
 
+def _blend_seconds(value, part: str) -> float:
+    if value is None:
+        return EDIT_BLEND_S[part]
+    if not (np.isfinite(value) and value >= 0):
+        raise EditError(f"edits.{part}_blend_s must be a non-negative number of seconds, got {value!r}")
+    return float(value)
+
+
 def synthesize(audio, *, model=None, seed: int = 0, samples: int = 1, steps: int | None = None,
                sampler: str | None = None, guidance: float | None = None, edits: Edits | None = None,
                frames: int | None = None, template: np.ndarray | None = None,
@@ -231,6 +244,7 @@ class _Job:
     mask: np.ndarray | None
     style: torch.Tensor | None
     style_name: str | None
+    blend_s: float = 0.0
 
     @classmethod
     def plan(cls, lm, n_frames, sampler, steps, guidance, template, edits, style, samples) -> "_Job":
@@ -248,9 +262,10 @@ class _Job:
                 raise TopologyError(f"template has {tmpl.shape[0]} points, the face model {lm.path} "
                                     f"expects {lm.template.shape[0]}")
             values, mask = _check_mask(edits.face_values, edits.face_mask, n_frames, tmpl.shape, "face")
-            return cls(lm, sampler, steps, guidance, tmpl, values, mask, _style_tensor(lm, style, samples), style)
+            return cls(lm, sampler, steps, guidance, tmpl, values, mask, _style_tensor(lm, style, samples), style,
+                       _blend_seconds(edits.face_blend_s, "face"))
         values, mask = _check_mask(edits.head_values, edits.head_mask, n_frames, (3,), "head")
-        return cls(lm, sampler, steps, guidance, None, values, mask, None, None)
+        return cls(lm, sampler, steps, guidance, None, values, mask, None, None, _blend_seconds(edits.head_blend_s, "head"))
 
     def run(self, feats, n_frames: int, samples: int, seed: int, progress) -> np.ndarray:
         lm = self.lm
@@ -261,7 +276,8 @@ class _Job:
         scheduler = make_scheduler(self.sampler, NoiseSchedule(lm.config["diffusion"]["n_steps"]))
         x = sample(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
                    guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
-                   mask=torch.from_numpy(self.mask) if edited else None, style=self.style, progress=progress)
+                   mask=torch.from_numpy(self.mask) if edited else None, style=self.style,
+                   blend_frames=self.blend_s * lm.fps, progress=progress)
         out = lm.from_model_space(x, self.template)
         if edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip
@@ -272,7 +288,8 @@ class _Job:
     def provenance(self, seed: int) -> dict:
         return {"model": str(self.lm.path), "model_sha256": self.lm.sha256, "sampler": self.sampler,
                 "steps": self.steps, "guidance": self.guidance, "seed": seed,
-                "audio_encoder": self.lm.encoder_spec[0], "style": self.style_name}
+                "audio_encoder": self.lm.encoder_spec[0], "style": self.style_name,
+                "edit_blend_s": self.blend_s}
 
 
 def _style_tensor(lm: LoadedModel, style: str | None, samples: int) -> torch.Tensor | None:

@@ -12,6 +12,13 @@ Two exact ways to carry the noisy sample x_t from step to step (``sample`` picks
   Same distribution as sampling in data space; with DDIM, the same trajectory from the same x_T.
 * **Data space** (the head model, whose input also carries pasted known frames and a flag).
 
+Edits: the predicted x0 is pulled onto the known frames before every posterior step. Pasting alone
+leaves a jump wherever the network's guess next to a keyframe disagrees with it (measured: about 4x
+the ordinary frame-to-frame step with the shipped head model), so the correction made at each known
+frame is spread to its unknown neighbours with a raised-cosine falloff (``EditBlend``) — an additive
+offset layer, as an animator would key it. Known frames stay exact; the correction is linear, so
+both spaces above carry it exactly.
+
 Noise is drawn from one seeded generator with a fixed chunk size, so results are bit-identical
 run to run; memory is linear in length.
 """
@@ -59,11 +66,53 @@ def guided_features(model: Denoiser, h0: torch.Tensor, cond: Condition, guidance
     return h_uncond.add_(h_cond - h_uncond, alpha=guidance)
 
 
+class EditBlend:
+    """Weights that spread corrections made at known frames to the frames around them.
+
+    For a frame t between known frames l and r (distances dl, dr) the correction is
+    ``c(dl) (1 - S) delta_l + c(dr) S delta_r`` with ``S`` the smoothstep of dl / (dl + dr) and
+    ``c(d) = (1 + cos(pi d / radius)) / 2`` for d < radius, else 0: continuous, equal to the
+    known frame's own correction there, zero slope at both ends, and gone beyond ``radius``
+    frames (so long gaps keep the model's own motion). ``radius = 0``: plain pasting.
+    """
+
+    def __init__(self, mask: torch.Tensor, radius: float):
+        n = mask.shape[0]
+        t = torch.arange(n)
+        self.known = torch.nonzero(mask).squeeze(1)                   # [K] known frame indices
+        k = self.known.shape[0]
+        left = torch.searchsorted(self.known, t, right=True) - 1      # last known <= t, -1: none
+        right = torch.searchsorted(self.known, t)                     # first known >= t, K: none
+        has_l, has_r = left >= 0, right < k
+        self.left, self.right = left.clamp(min=0), right.clamp(max=max(k - 1, 0))
+        dl = (t - self.known[self.left]).double() if k else torch.zeros(n, dtype=torch.double)
+        dr = (self.known[self.right] - t).double() if k else torch.zeros(n, dtype=torch.double)
+
+        def falloff(d):
+            if radius <= 0:
+                return torch.zeros_like(d)
+            return torch.where(d < radius, 0.5 * (1 + torch.cos(torch.pi * d.clamp(max=radius) / radius)), 0.0)
+
+        lam = torch.where(has_l & has_r, dl / (dl + dr).clamp(min=1), torch.where(has_l, 0.0, 1.0))
+        smooth = lam * lam * (3 - 2 * lam)
+        w_l = falloff(dl) * (1 - smooth) * has_l
+        w_r = falloff(dr) * smooth * has_r
+        w_l[mask], w_r[mask] = 1.0, 0.0                               # a known frame takes its own
+        self.w_l, self.w_r = w_l.float()[:, None], w_r.float()[:, None]
+        self.mask = mask
+
+    def apply(self, x0: torch.Tensor, delta: torch.Tensor, sl: slice = slice(None)) -> None:
+        """``x0 [S, T_sl, D] += spread(delta)`` in place; ``delta [S, K, D]`` = known - x0 at the
+        known frames (the caller still pastes the known frames, which rounding could miss by an ulp)."""
+        x0.add_(self.w_l[sl] * delta[:, self.left[sl]]).add_(self.w_r[sl] * delta[:, self.right[sl]])
+
+
 class DataSpaceState:
     """x_t kept at full size ``[S, T, D]``, updated in place chunk by chunk."""
 
-    def __init__(self, model: Denoiser, x_T: torch.Tensor, known, mask, generator):
+    def __init__(self, model: Denoiser, x_T: torch.Tensor, known, mask, generator, blend: EditBlend | None):
         self.model, self.x, self.known, self.mask, self.gen = model, x_T, known, mask, generator
+        self.blend = blend
         self.noise = torch.empty(x_T.shape[0], min(x_T.shape[1], CHUNK_FRAMES), x_T.shape[2])
 
     def _edit(self, sl):
@@ -77,10 +126,16 @@ class DataSpaceState:
                           for sl in _chunks(self.x.shape[1])], dim=1)
 
     def step(self, h: torch.Tensor, step: Step) -> None:
+        delta = None
+        if self.blend is not None:   # corrections at the known frames (the decoder is per frame)
+            k = self.blend.known
+            delta = self.known[None, k] - self.model.decode_frames(h[:, k])
         for sl in _chunks(self.x.shape[1]):
             x0 = self.model.decode_frames(h[:, sl])
             if self.mask is not None:
                 known, mask = self._edit(sl)
+                if delta is not None:
+                    self.blend.apply(x0, delta, sl)
                 torch.where(mask[..., None], known, x0, out=x0)
             xs = self.x[:, sl]
             xs.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
@@ -94,9 +149,10 @@ class DataSpaceState:
 class EncoderSpaceState:
     """Only ``u_t = W_e x_t`` ``[S, T, C]`` is kept; the output is decoded once at the end."""
 
-    def __init__(self, model: Denoiser, u_T: torch.Tensor, known, mask, generator, out_features: int):
+    def __init__(self, model: Denoiser, u_T: torch.Tensor, known, mask, generator, out_features: int,
+                 blend: EditBlend | None):
         we = model.encoder.weight.detach().double()                  # [C, D]
-        self.model, self.u, self.mask, self.gen = model, u_T, mask, generator
+        self.model, self.u, self.mask, self.gen, self.blend = model, u_T, mask, generator, blend
         self.bias = model.encoder.bias.detach()
         self.mix = (we @ model.decoder.weight.detach().double()).float()   # W_e W_d  [C, C]
         self.offset = (we @ model.decoder.bias.detach().double()).float()  # W_e b_d  [C]
@@ -115,6 +171,9 @@ class EncoderSpaceState:
             return                                   # the last step returns x0 itself: decode it
         w0 = torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix.T).view_as(self.u)
         if self.mask is not None:
+            if self.blend is not None:
+                k = self.blend.known
+                self.blend.apply(w0, self.known_u[None, k] - w0[:, k])
             torch.where(self.mask[None, :, None], self.known_u[None], w0, out=w0)
         self.u.mul_(step.c_xt).add_(w0, alpha=step.c_x0)
         if step.sigma > 0.0:
@@ -123,9 +182,15 @@ class EncoderSpaceState:
     def result(self) -> torch.Tensor:
         s, n, _ = self.h.shape
         out = torch.empty(s, n, self.out_features)
+        delta = None
+        if self.blend is not None:
+            k = self.blend.known
+            delta = self.known[None, k] - self.model.decode_frames(self.h[:, k])
         for sl in _chunks(n):
             x0 = self.model.decode_frames(self.h[:, sl])
             if self.mask is not None:
+                if delta is not None:
+                    self.blend.apply(x0, delta, sl)
                 torch.where(self.mask[None, sl, None], self.known[None, sl], x0, out=x0)
             out[:, sl] = x0
         return out
@@ -144,27 +209,30 @@ def sample(model: Denoiser, cond: Condition, scheduler: Scheduler, *, steps: int
            out_features: int, guidance: float, generator: torch.Generator,
            known: torch.Tensor | None = None, mask: torch.Tensor | None = None,
            style: torch.Tensor | None = None, x_T: torch.Tensor | None = None,
-           space: str = "auto", progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
+           blend_frames: float = 0.0, space: str = "auto",
+           progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
     """Draw ``samples`` sequences ``[samples, T, out_features]`` in the model's normalised space.
 
     ``known [T, out]`` and ``mask [T]`` (bool): frames under the mask are replaced in the predicted
     x0 before every posterior step (and, for the head model, pasted clean into its input with
-    flag 1), so the result equals ``known`` there exactly. ``x_T``: optional starting noise
+    flag 1), so the result equals ``known`` there exactly; ``blend_frames`` > 0 spreads each
+    correction over that many frames around its known frame (``EditBlend``). ``x_T``: optional starting noise
     ``[samples, T, out]`` (default: drawn from ``generator``). ``space``: ``"encoder"``, ``"data"``
     or ``"auto"`` (encoder space whenever the model's input is linear).
     """
     n = cond.n_frames
     mask = None if mask is None else mask.bool()
+    blend = EditBlend(mask, blend_frames) if mask is not None and mask.any() and blend_frames > 0 else None
     use_encoder = model.linear_input if space == "auto" else space == "encoder"
     if use_encoder:
         if x_T is not None:
             u_T = x_T @ model.encoder.weight.T
         else:
             u_T = draw_noise(torch.empty(samples, n, model.encoder.out_features), generator) @ noise_factor(model).T
-        state = EncoderSpaceState(model, u_T, known, mask, generator, out_features)
+        state = EncoderSpaceState(model, u_T, known, mask, generator, out_features, blend)
     else:
         x = x_T.clone() if x_T is not None else draw_noise(torch.empty(samples, n, out_features), generator)
-        state = DataSpaceState(model, x, known, mask, generator)
+        state = DataSpaceState(model, x, known, mask, generator, blend)
     plan = scheduler.set_timesteps(steps)
     for i, step in enumerate(plan):
         h = guided_features(model, state.frame_features(torch.tensor([step.t])), cond, guidance, style)
