@@ -70,12 +70,11 @@ def test_face_keyframes_are_exact_on_a_user_template(models, clip):
     assert abs(s.face[:, ~mask].mean(axis=(0, 1)) - rest).mean() < 0.01   # displacement on the user's rest
 
 
-@pytest.mark.parametrize("index", [1, 2, 3])
+@pytest.mark.parametrize("index", [1, 2, 61, 62])
 def test_head_in_between_holds_and_blends_without_a_seam(models, index):
     """Regenerate frames 30..59 between known frames: known frames hold (< 0.5 deg) and the jump
     into and out of the gap is no larger than the 95th percentile of the clip's own frame-to-frame
-    motion. Clips of the fixture's training set: a model trained for seconds on 15 clips blends
-    its own material; blending on unseen clips needs a properly trained head model."""
+    motion, on clips of the fixture's training set (1, 2) and on clips it never saw (61, 62)."""
     c = make_clip(index, seconds=3.0)
     n = c.n_frames
     mask = (np.arange(n) < 30) | (np.arange(n) >= 60)
