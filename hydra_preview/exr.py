@@ -5,12 +5,12 @@ half-written frame. Channel arrays are made C-contiguous: OpenEXR silently garbl
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import OpenEXR
 
+from difface_usd.atomic import replacing
 from difface_usd.errors import OutputError
 
 from .raster import Frame
@@ -33,17 +33,12 @@ def write_exr(path: Path, frame: Frame, metadata: dict) -> None:
     }
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     header.update(metadata)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with OpenEXR.File(header, channels) as exr:
-            exr.write(str(tmp))
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write EXR ({exc.strerror or exc})") from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with replacing(path) as tmp:
+        try:
+            with OpenEXR.File(header, channels) as exr:
+                exr.write(str(tmp))
+        except OSError as exc:
+            raise OutputError(f"{path}: cannot write EXR ({exc.strerror or exc})") from None
 
 
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:

@@ -6,7 +6,6 @@ Display transform: OCIO's built-in config, `lin_rec709_scene` -> "sRGB - Display
 """
 from __future__ import annotations
 
-import os
 import subprocess
 from functools import lru_cache
 from pathlib import Path
@@ -15,6 +14,7 @@ import numpy as np
 import OpenImageIO as oiio
 from OpenImageIO import ImageBufAlgo as IBA
 
+from difface_usd.atomic import replacing
 from difface_usd.errors import OutputError
 
 DISPLAY, VIEW, SCENE_SPACE = "sRGB - Display", "Un-tone-mapped", "lin_rec709_scene"
@@ -60,14 +60,12 @@ def burn_in(pixels: np.ndarray, label: str) -> None:
 def write_image(path: Path, pixels_uint8: np.ndarray) -> None:
     """Write an 8-bit image (format from the suffix) through a temporary file and a rename."""
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     buf = oiio.ImageBuf(np.ascontiguousarray(pixels_uint8))
     if path.suffix.lower() in (".jpg", ".jpeg"):
         buf.specmod().attribute("Compression", "jpeg:92")
-    if not buf.write(str(tmp), "uint8"):
-        tmp.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write image ({buf.geterror() or oiio.geterror()})")
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        if not buf.write(str(tmp), "uint8"):
+            raise OutputError(f"{path}: cannot write image ({buf.geterror() or oiio.geterror()})")
 
 
 def contact_sheet(images: list[np.ndarray], columns: int = 4, tile_width: int = 256) -> np.ndarray:
@@ -101,7 +99,12 @@ def encode_movie(path: Path, frames, fps: float, size: tuple[int, int], audio_wa
     the first frame) muxed as AAC. Written to a temporary file, then renamed."""
     path = Path(path)
     width, height = size
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.mp4")
+    with replacing(path) as tmp:
+        _run_ffmpeg(path, tmp, frames, fps, size, audio_wav)
+
+
+def _run_ffmpeg(path: Path, tmp: Path, frames, fps: float, size: tuple[int, int], audio_wav: Path | None) -> None:
+    width, height = size
     cmd = [ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y",
            "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:.6g}", "-i", "-"]
     if audio_wav is not None:
@@ -117,7 +120,6 @@ def encode_movie(path: Path, frames, fps: float, size: tuple[int, int], audio_wa
         err = proc.stderr.read().decode(errors="replace")
         if proc.wait() != 0:
             raise OutputError(f"{path}: ffmpeg failed: {err.strip()[-400:]}")
-        os.replace(tmp, path)
     except BrokenPipeError:
         proc.wait()
         raise OutputError(f"{path}: ffmpeg stopped early: {proc.stderr.read().decode(errors='replace')[-400:]}") from None
@@ -125,7 +127,6 @@ def encode_movie(path: Path, frames, fps: float, size: tuple[int, int], audio_wa
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-        tmp.unlink(missing_ok=True)
 
 
 def movie_audio(path: Path, rate: int = 48000) -> np.ndarray | None:

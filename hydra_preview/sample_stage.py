@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import soundfile
 from pxr import Sdf, Usd, UsdGeom, UsdMedia, Vt
 
 from difface_usd.assets import default_head
+from difface_usd.atomic import replacing
 from difface_usd.stage.layers import atomic_export
 
 SKIN = (0.50, 0.30, 0.22)    # linear RGB albedos
@@ -108,9 +108,8 @@ def build_sample_stage(path: str | Path, *, n_frames: int = 24, fps: float = 24.
         face.GetExtentAttr().Set(UsdGeom.Mesh.ComputeExtent(pts), start + i)
     if audio:
         wav = path.with_suffix(".wav")
-        tmp = wav.with_name(f".{wav.stem}.{os.getpid()}.tmp.wav")
-        soundfile.write(str(tmp), speech_like_audio(jaw, fps), 48000, subtype="PCM_16")
-        os.replace(tmp, wav)
+        with replacing(wav) as tmp:
+            soundfile.write(str(tmp), speech_like_audio(jaw, fps), 48000, subtype="PCM_16")
         dialog = UsdMedia.SpatialAudio.Define(stage, "/Dialog")
         dialog.CreateFilePathAttr(Sdf.AssetPath(f"./{wav.name}"))
         dialog.CreateAuralModeAttr(UsdMedia.Tokens.nonSpatial)

@@ -1,5 +1,4 @@
 """The sampling loop: guidance limits are exact, seeds are bit-identical, face edits are exact."""
-import numpy as np
 import pytest
 import torch
 

@@ -53,13 +53,12 @@ PREVIEW_POSES = (
 @click.option("--size", default="1600x450", show_default=True, help="Image size WxH.")
 def preview(out: str, asset_path: str | None, size: str) -> None:
     """Render a contact sheet of key poses off-screen (VTK), lips region highlighted on neutral."""
-    import os
-    import tempfile
 
     import numpy as np
     import pyvista
 
     from difface_usd.assets import ARKIT_INDEX, default_head, load_head_asset
+    from difface_usd.atomic import replacing
 
     head = load_head_asset(asset_path) if asset_path else default_head()
     width, height = (int(v) for v in size.lower().split("x"))
@@ -81,13 +80,6 @@ def preview(out: str, asset_path: str | None, size: str) -> None:
             plotter.add_mesh(mesh, color="tan", smooth_shading=True)
         plotter.add_text(title, font_size=9)
         plotter.camera_position = [tuple(centre + [0.09, 0.04, 0.30]), tuple(centre + [0, 0.03, 0]), (0, 1, 0)]
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=os.path.dirname(os.path.abspath(out)))
-    os.close(fd)
-    try:
-        plotter.screenshot(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, out)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with replacing(out) as tmp:
+        plotter.screenshot(str(tmp))
     click.echo(f"wrote {out}")

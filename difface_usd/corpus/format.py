@@ -12,7 +12,8 @@ import numpy as np
 import soundfile as sf
 
 from difface_usd.assets.arkit import ARKIT_NAMES
-from difface_usd.assets.deterministic_npz import npz_bytes, write_atomic
+from difface_usd.assets.deterministic_npz import npz_bytes
+from difface_usd.atomic import write_bytes
 from difface_usd.errors import DatasetError
 
 FORMAT = "difface-corpus"
@@ -27,11 +28,11 @@ class CorpusError(DatasetError):
 def write_clip_audio(path: Path, audio: np.ndarray) -> None:
     buffer = io.BytesIO()
     sf.write(buffer, np.clip(audio, -1.0, 1.0), SAMPLE_RATE, subtype="PCM_16", format="WAV")
-    write_atomic(path, buffer.getvalue())
+    write_bytes(path, buffer.getvalue(), make_parents=True)
 
 
 def write_clip_motion(path: Path, weights: np.ndarray, head: np.ndarray, phones, fps: float) -> None:
-    write_atomic(path, npz_bytes({
+    write_bytes(path, npz_bytes({
         "weights": weights.astype(np.float32),
         "blendshape_names": np.array(ARKIT_NAMES),
         "head": head.astype(np.float32),
@@ -39,7 +40,7 @@ def write_clip_motion(path: Path, weights: np.ndarray, head: np.ndarray, phones,
         "phone_start": np.array([p[1] for p in phones], dtype=np.float64),
         "phone_end": np.array([p[2] for p in phones], dtype=np.float64),
         "fps": np.array(fps, dtype=np.float64),
-    }))
+    }), make_parents=True)
 
 
 def read_clip_motion(path: Path) -> dict:
@@ -56,7 +57,8 @@ def read_clip_motion(path: Path) -> dict:
 
 
 def write_manifest(root: Path, manifest: dict) -> None:
-    write_atomic(root / "manifest.json", (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
+    text = json.dumps(manifest, indent=1, sort_keys=True) + "\n"
+    write_bytes(root / "manifest.json", text.encode(), make_parents=True)
 
 
 def read_manifest(root: Path) -> dict:

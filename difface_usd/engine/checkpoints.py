@@ -8,7 +8,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import secrets
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,8 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
-from difface_usd.errors import ModelError, OutputError
+from difface_usd.atomic import replacing, write_text
+from difface_usd.errors import ModelError
 
 from .models import Denoiser, build_model
 
@@ -43,31 +43,13 @@ def paths_for(path: str | os.PathLike) -> tuple[Path, Path]:
     return stem.with_name(stem.name + ".safetensors"), stem.with_name(stem.name + ".json")
 
 
-def _atomic(dest: Path, write) -> None:
-    """``write(tmp_path)`` into a new file beside ``dest``, then rename it over ``dest``."""
-    tmp = dest.with_name(f".{dest.name}.{secrets.token_hex(6)}.tmp")
-    try:
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-        mode = tmp.stat().st_mode & 0o777   # 0666 less the umask: models are shared (mkstemp gives 0600)
-    except OSError as exc:
-        raise OutputError(f"cannot write {dest}: {exc.strerror or exc}") from exc
-    try:
-        write(str(tmp))
-        os.chmod(tmp, mode)                  # writers such as safetensors may recreate the file 0600
-        os.replace(tmp, dest)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def save_tensors(path: Path, tensors: dict[str, torch.Tensor], config: dict) -> None:
     """Write ``path.safetensors`` then ``path.json`` atomically."""
     st_path, json_path = paths_for(path)
     tensors = {k: v.detach().contiguous().cpu() for k, v in tensors.items()}
-    _atomic(st_path, lambda tmp: save_file(tensors, tmp))
-    text = json.dumps(config, indent=2, sort_keys=True) + "\n"
-    _atomic(json_path, lambda tmp: Path(tmp).write_text(text))
+    with replacing(st_path, make_parents=True) as tmp:
+        save_file(tensors, str(tmp))
+    write_text(json_path, json.dumps(config, indent=2, sort_keys=True) + "\n")
 
 
 def load_tensors(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict]:

@@ -2,22 +2,13 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 from pxr import Sdf
 
+from difface_usd.atomic import replacing
 from difface_usd.errors import OutputError
 from difface_usd.stage import names
-
-
-def _file_mode(dest: Path) -> int:
-    """The mode ``dest`` has, or what a plain ``open()`` would give a new file under the umask."""
-    if dest.exists():
-        return dest.stat().st_mode & 0o777
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
 
 
 def atomic_export(layer: Sdf.Layer, dest: str | os.PathLike) -> None:
@@ -26,22 +17,9 @@ def atomic_export(layer: Sdf.Layer, dest: str | os.PathLike) -> None:
     Readers never see a half-written file, and a failed write leaves nothing behind.
     """
     dest = Path(dest).absolute()
-    if not dest.parent.is_dir():
-        raise OutputError(f"{dest}: folder {dest.parent} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{dest.stem}.", suffix=dest.suffix, dir=dest.parent)
-    except OSError as exc:
-        raise OutputError(f"{dest}: cannot write ({exc.strerror})") from None
-    os.close(fd)
-    try:
-        if not layer.Export(tmp):
+    with replacing(dest) as tmp:
+        if not layer.Export(str(tmp)):
             raise OutputError(f"{dest}: USD could not write the layer")
-        os.chmod(tmp, _file_mode(dest))       # mkstemp makes 0600; farm and DCC users must read it
-        os.replace(tmp, dest)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     loaded = Sdf.Layer.Find(str(dest))
     if loaded is not None and loaded is not layer:
         loaded.Reload(force=True)

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from difface_usd.atomic import replacing
+from difface_usd.errors import OutputError
 from difface_usd.audio_io import audio_sha256
 from difface_usd.engine.audio.base import AudioEncoder
 
@@ -104,13 +106,7 @@ def _read_disk(path: Path) -> torch.Tensor | None:
 def _write_disk(path: Path, features: torch.Tensor, encoder: AudioEncoder) -> None:
     from safetensors.torch import save_file
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        save_file({"features": features}, str(tmp),
-                  metadata={"encoder": encoder.name, "config": json.dumps(encoder.config(), sort_keys=True)})
-        os.replace(tmp, path)
-    except OSError:
-        # the cache is an optimisation: an unwritable cache folder must not fail synthesis
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
+    metadata = {"encoder": encoder.name, "config": json.dumps(encoder.config(), sort_keys=True)}
+    # the cache is an optimisation: an unwritable cache folder must not fail synthesis
+    with contextlib.suppress(OutputError, OSError), replacing(path, make_parents=True) as tmp:
+        save_file({"features": features}, str(tmp), metadata=metadata)
