@@ -149,3 +149,31 @@ def test_blended_edits_stay_exact_and_remove_the_jump_at_keyframes(space):
         assert torch.equal(x[:, mask], known[mask].expand(2, -1, -1)), r
     jump = {r: (x[:, keys + 1] - x[:, keys]).abs().mean() for r, x in out.items()}
     assert jump[6.0] < 0.3 * jump[0.0]
+
+
+def _box(m, lo, hi, u_lo=None, u_hi=None):
+    d, c = 60, m.encoder.out_features
+    out = {"bounds.x0_low": torch.full((d,), lo), "bounds.x0_high": torch.full((d,), hi)}
+    if u_lo is not None:
+        out.update({"bounds.u0_low": torch.full((c,), u_lo), "bounds.u0_high": torch.full((c,), u_hi)})
+    return out
+
+
+@pytest.mark.parametrize("space", ["encoder", "data"])
+def test_bounds_that_are_never_reached_change_nothing(space):
+    m, cond, _ = _setup()
+    free = _run(m, cond, space=space)
+    assert torch.equal(_run(m, cond, space=space, bounds=_box(m, -1e6, 1e6, -1e6, 1e6)), free)
+
+
+@pytest.mark.parametrize("space", ["encoder", "data"])
+def test_bounds_keep_the_prediction_in_the_box_but_known_frames_exact(space):
+    m, cond, _ = _setup()
+    known = torch.full((cond.n_frames, 60), 5.0)        # an edit may lie outside the data's box
+    mask = torch.arange(cond.n_frames) == 20
+    free = _run(m, cond, space=space)
+    boxed = _run(m, cond, space=space, bounds=_box(m, -0.01, 0.01, -0.05, 0.05), known=known, mask=mask,
+                 blend_frames=0.0)
+    assert free[:, ~mask].abs().max() > 0.01                 # the box really bites
+    assert boxed[:, ~mask].abs().max() <= 0.01 + 1e-7
+    assert torch.equal(boxed[:, mask], known[mask].expand(2, -1, -1))

@@ -96,3 +96,26 @@ def test_vertex_count_mismatch_names_the_clip(tmp_path):
     clips.append(make_clip(10, seconds=1.5))
     with pytest.raises(TopologyError, match="odd-one"):
         train(clips, tmp_path, _cfg(steps=1), progress=False)
+
+
+def test_checkpoints_carry_the_training_data_box_and_fine_tuning_keeps_it(tmp_path):
+    from difface_usd.engine import training as tr
+    from difface_usd.engine.audio import get_encoder
+
+    clips = make_dataset(3, seconds=1.5)
+    path = train(clips, tmp_path / "base", _cfg(steps=2), progress=False)
+    model, config, extra = load_model(path)
+    train_clips, _ = tr._split(clips)
+    data = tr.prepare_clips(train_clips, "face", get_encoder("logmel"), config["normalisation"], [], 5.0)
+    targets = torch.cat([c.target for c in data])
+    low, high = extra["bounds.x0_low"], extra["bounds.x0_high"]
+    assert low.shape == high.shape == (targets.shape[1],)
+    assert (low < targets.amin(0)).all() and (high > targets.amax(0)).all()
+    u = targets @ model.encoder.weight.detach().T
+    assert (extra["bounds.u0_low"] < u.amin(0)).all() and (extra["bounds.u0_high"] > u.amax(0)).all()
+    actor = [make_clip(40 + i, subject="actor", seconds=1.5) for i in range(2)]
+    tuned = train(actor, tmp_path / "tuned", _cfg(steps=2, init=str(path), new_style="actor"), progress=False)
+    tuned_extra = load_model(tuned)[2]
+    assert (tuned_extra["bounds.x0_low"] <= low).all() and (tuned_extra["bounds.x0_high"] >= high).all()
+    head = load_model(train(clips, tmp_path / "head", _cfg("head", steps=2), progress=False))[2]
+    assert head["bounds.x0_low"].shape == (3,) and "bounds.u0_low" not in head

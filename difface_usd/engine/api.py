@@ -52,13 +52,15 @@ class LoadedModel:
     path: Path
     sha256: str
     template: np.ndarray | None = None      # face: [V, 3]
+    bounds: dict | None = None              # training-data box for x0 (sampling module docstring)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "LoadedModel":
         model, config, extra = load_model(path)
         st_path = paths_for(path)[0]
         template = extra["template"].numpy() if "template" in extra else None
-        return cls(config["part"], model, config, st_path, sha256_file(st_path), template)
+        bounds = {k: v for k, v in extra.items() if k.startswith("bounds.")} or None
+        return cls(config["part"], model, config, st_path, sha256_file(st_path), template, bounds)
 
     @property
     def fps(self) -> float:
@@ -277,7 +279,7 @@ class _Job:
         x = sample(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
                    guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
                    mask=torch.from_numpy(self.mask) if edited else None, style=self.style,
-                   blend_frames=self.blend_s * lm.fps, progress=progress)
+                   blend_frames=self.blend_s * lm.fps, bounds=lm.bounds, progress=progress)
         out = lm.from_model_space(x, self.template)
         if edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip

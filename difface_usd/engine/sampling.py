@@ -19,6 +19,11 @@ frame is spread to its unknown neighbours with a raised-cosine falloff (``EditBl
 offset layer, as an animator would key it. Known frames stay exact; the correction is linear, so
 both spaces above carry it exactly.
 
+Bounds: when the checkpoint has them (``training.prediction_bounds``), the predicted x0 is kept
+inside the box of the training data (per output in data space, per channel of ``W_e x0`` in encoder
+space, and per output for the final decode). In-distribution trajectories never touch the box;
+it stops an ancestral chain that drifts off the data from running away.
+
 Noise is drawn from one seeded generator with a fixed chunk size, so results are bit-identical
 run to run; memory is linear in length.
 """
@@ -110,9 +115,11 @@ class EditBlend:
 class DataSpaceState:
     """x_t kept at full size ``[S, T, D]``, updated in place chunk by chunk."""
 
-    def __init__(self, model: Denoiser, x_T: torch.Tensor, known, mask, generator, blend: EditBlend | None):
+    def __init__(self, model: Denoiser, x_T: torch.Tensor, known, mask, generator, blend: EditBlend | None,
+                 bounds: dict | None = None):
         self.model, self.x, self.known, self.mask, self.gen = model, x_T, known, mask, generator
         self.blend = blend
+        self.box = _box(bounds, "x0")
         self.noise = torch.empty(x_T.shape[0], min(x_T.shape[1], CHUNK_FRAMES), x_T.shape[2])
 
     def _edit(self, sl):
@@ -129,9 +136,9 @@ class DataSpaceState:
         delta = None
         if self.blend is not None:   # corrections at the known frames (the decoder is per frame)
             k = self.blend.known
-            delta = self.known[None, k] - self.model.decode_frames(h[:, k])
+            delta = self.known[None, k] - _clamp(self.model.decode_frames(h[:, k]), self.box)
         for sl in _chunks(self.x.shape[1]):
-            x0 = self.model.decode_frames(h[:, sl])
+            x0 = _clamp(self.model.decode_frames(h[:, sl]), self.box)
             if self.mask is not None:
                 known, mask = self._edit(sl)
                 if delta is not None:
@@ -150,7 +157,7 @@ class EncoderSpaceState:
     """Only ``u_t = W_e x_t`` ``[S, T, C]`` is kept; the output is decoded once at the end."""
 
     def __init__(self, model: Denoiser, u_T: torch.Tensor, known, mask, generator, out_features: int,
-                 blend: EditBlend | None):
+                 blend: EditBlend | None, bounds: dict | None = None):
         we = model.encoder.weight.detach().double()                  # [C, D]
         self.model, self.u, self.mask, self.gen, self.blend = model, u_T, mask, generator, blend
         self.bias = model.encoder.bias.detach()
@@ -161,6 +168,7 @@ class EncoderSpaceState:
         self.chol = noise_factor(model)
         self.out_features = out_features
         self.h = None
+        self.box, self.u_box = _box(bounds, "x0"), _box(bounds, "u0")
 
     def frame_features(self, t: torch.Tensor) -> torch.Tensor:
         return self.model.embed(self.u + self.bias, t)
@@ -169,7 +177,7 @@ class EncoderSpaceState:
         self.h = h
         if step.c_xt == 0.0 and step.sigma == 0.0:
             return                                   # the last step returns x0 itself: decode it
-        w0 = torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix.T).view_as(self.u)
+        w0 = _clamp(torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix.T).view_as(self.u), self.u_box)
         if self.mask is not None:
             if self.blend is not None:
                 k = self.blend.known
@@ -185,15 +193,25 @@ class EncoderSpaceState:
         delta = None
         if self.blend is not None:
             k = self.blend.known
-            delta = self.known[None, k] - self.model.decode_frames(self.h[:, k])
+            delta = self.known[None, k] - _clamp(self.model.decode_frames(self.h[:, k]), self.box)
         for sl in _chunks(n):
-            x0 = self.model.decode_frames(self.h[:, sl])
+            x0 = _clamp(self.model.decode_frames(self.h[:, sl]), self.box)
             if self.mask is not None:
                 if delta is not None:
                     self.blend.apply(x0, delta, sl)
                 torch.where(self.mask[None, sl, None], self.known[None, sl], x0, out=x0)
             out[:, sl] = x0
         return out
+
+
+def _box(bounds: dict | None, name: str):
+    if not bounds or f"bounds.{name}_low" not in bounds:
+        return None
+    return bounds[f"bounds.{name}_low"].float(), bounds[f"bounds.{name}_high"].float()
+
+
+def _clamp(x: torch.Tensor, box) -> torch.Tensor:
+    return x if box is None else x.clamp_(box[0], box[1])
 
 
 def noise_factor(model: Denoiser) -> torch.Tensor:
@@ -209,14 +227,15 @@ def sample(model: Denoiser, cond: Condition, scheduler: Scheduler, *, steps: int
            out_features: int, guidance: float, generator: torch.Generator,
            known: torch.Tensor | None = None, mask: torch.Tensor | None = None,
            style: torch.Tensor | None = None, x_T: torch.Tensor | None = None,
-           blend_frames: float = 0.0, space: str = "auto",
+           blend_frames: float = 0.0, bounds: dict | None = None, space: str = "auto",
            progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
     """Draw ``samples`` sequences ``[samples, T, out_features]`` in the model's normalised space.
 
     ``known [T, out]`` and ``mask [T]`` (bool): frames under the mask are replaced in the predicted
     x0 before every posterior step (and, for the head model, pasted clean into its input with
     flag 1), so the result equals ``known`` there exactly; ``blend_frames`` > 0 spreads each
-    correction over that many frames around its known frame (``EditBlend``). ``x_T``: optional starting noise
+    correction over that many frames around its known frame (``EditBlend``). ``bounds``: the
+    checkpoint's ``bounds.*`` tensors (see the module docstring). ``x_T``: optional starting noise
     ``[samples, T, out]`` (default: drawn from ``generator``). ``space``: ``"encoder"``, ``"data"``
     or ``"auto"`` (encoder space whenever the model's input is linear).
     """
@@ -229,10 +248,10 @@ def sample(model: Denoiser, cond: Condition, scheduler: Scheduler, *, steps: int
             u_T = x_T @ model.encoder.weight.T
         else:
             u_T = draw_noise(torch.empty(samples, n, model.encoder.out_features), generator) @ noise_factor(model).T
-        state = EncoderSpaceState(model, u_T, known, mask, generator, out_features, blend)
+        state = EncoderSpaceState(model, u_T, known, mask, generator, out_features, blend, bounds)
     else:
         x = x_T.clone() if x_T is not None else draw_noise(torch.empty(samples, n, out_features), generator)
-        state = DataSpaceState(model, x, known, mask, generator, blend)
+        state = DataSpaceState(model, x, known, mask, generator, blend, bounds)
     plan = scheduler.set_timesteps(steps)
     for i, step in enumerate(plan):
         h = guided_features(model, state.frame_features(torch.tensor([step.t])), cond, guidance, style)

@@ -241,6 +241,42 @@ def _build(cfg: TrainConfig, train_clips: list[Clip], feature_dim: int, styles: 
     return HeadDenoiser(feature_dim, n_styles=n_styles, **kw), {"mean": mean.tolist(), "std": std.tolist()}, {}
 
 
+BOUNDS_MARGIN = 0.1   # of the box's size, on each side
+
+
+def prediction_bounds(model: Denoiser, data: list[PreparedClip], base: dict | None = None) -> dict[str, torch.Tensor]:
+    """A box around the training targets, widened by ``BOUNDS_MARGIN`` of its size on each side
+    (and at least 0.1 of a normalised unit), for the sampler to keep its x0 prediction in: the
+    data's own range where guided-diffusion's ``clip_denoised`` uses [-1, 1]. Without it an
+    ancestral (DDPM) chain that drifts off the data can run away: measured with an 8k-step face
+    model at s = 1, one frame grew to over a metre. For a linear-input model also the same box
+    for ``W_e x0`` (no bias), the only part of x0 that encoder-space sampling carries.
+    ``base``: bounds of the checkpoint being fine-tuned, kept as part of the box."""
+    low = high = u_low = u_high = None
+    weight = model.encoder.weight.detach() if model.linear_input else None
+    with torch.no_grad():
+        for clip in data:
+            t = clip.target
+            lo, hi = t.amin(0), t.amax(0)
+            low = lo if low is None else torch.minimum(low, lo)
+            high = hi if high is None else torch.maximum(high, hi)
+            if weight is not None:
+                u = t @ weight.T
+                lo, hi = u.amin(0), u.amax(0)
+                u_low = lo if u_low is None else torch.minimum(u_low, lo)
+                u_high = hi if u_high is None else torch.maximum(u_high, hi)
+    out = {}
+    for name, lo, hi in (("x0", low, high), ("u0", u_low, u_high)):
+        if lo is None:
+            continue
+        pad = (BOUNDS_MARGIN * (hi - lo)).clamp(min=0.1)
+        lo, hi = lo - pad, hi + pad
+        if base and f"bounds.{name}_low" in base:
+            lo, hi = torch.minimum(lo, base[f"bounds.{name}_low"]), torch.maximum(hi, base[f"bounds.{name}_high"])
+        out[f"bounds.{name}_low"], out[f"bounds.{name}_high"] = lo.contiguous(), hi.contiguous()
+    return out
+
+
 def _add_style(model: Denoiser) -> int:
     """Grow the style table by one row (initialised to the mean style) and return its index."""
     width = model.channels[0]
@@ -325,7 +361,8 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
             config["n_vertices"] = model.n_vertices
             config["template_sha256"] = sha256_array(extra["template"].numpy())
         _save_state(out_dir, model, optim, step, cfg)
-        save_model(out_dir / cfg.part, model, config, extra)
+        fixed = {k: v for k, v in extra.items() if not k.startswith("bounds.")}
+        save_model(out_dir / cfg.part, model, config, {**fixed, **prediction_bounds(model, train_data, extra)})
         return paths_for(out_dir / cfg.part)[0]
 
     bar = _progress_bar(progress, cfg.steps, step, cfg.part)
