@@ -4,8 +4,9 @@
 
 Writes ``<out>.json`` (every figure, with the settings that produced it) and ``<out>_sweep.svg``
 (Lip-Sync and Div^L against the guidance scale, like the paper's Fig. 8), and prints the tables.
-Figures: the guidance sweep on the test split and on the held-out TTS voice, one row at the
-paper's sampling setting (ancestral, 500 steps), and head keyframe / in-between edit accuracy.
+Figures: the guidance sweep on the test split and on the held-out TTS voice, rows at the paper's
+sampling setting (ancestral, 500 steps, the model's default s and s = 1), head keyframe /
+in-between edit accuracy and seams, and the corpus' style-ambiguity Lip-Sync floor.
 """
 from __future__ import annotations
 
@@ -156,8 +157,11 @@ def main(argv=None) -> int:
     result["sweeps"] = [sweep(models, args.data, split, scales, args.samples, args.steps, "ddim", args.limit)
                         for split in ("test", "unseen_voice")]
     paper_s = float(models.face.config["defaults"]["guidance"])
-    result["paper_setting"] = [sweep(models, args.data, split, [paper_s], 2, 500, "ddpm", args.paper_limit)
+    result["paper_setting"] = [sweep(models, args.data, split, sorted({paper_s, 1.0}), 2, 500, "ddpm", args.paper_limit)
                                for split in ("test", "unseen_voice")]
+    from difface_usd.corpus.stats import style_ambiguity
+
+    result["style_ambiguity_floor"] = {split: style_ambiguity(args.data, split) for split in ("test", "unseen_voice")}
     result["head_edits"] = {split: head_edit_accuracy(models, args.data, split, args.head_limit, None, None)
                             for split in ("test", "unseen_voice")}
 

@@ -383,6 +383,8 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
         bar.update(step, loss.item(), val_loss)
     bar.close()
     model.eval()
+    if val_data and val_loss is None:      # a resume that had no steps left still reports it
+        val_loss = validation_loss(model, val_data, schedule, cfg)
     return checkpoint()
 
 
