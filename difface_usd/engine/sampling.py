@@ -13,7 +13,7 @@ Two exact ways to carry the noisy sample x_t from step to step (``sample`` picks
 * **Data space** (the head model, whose input also carries pasted known frames and a flag).
 
 Edits: the predicted x0 is pulled onto the known frames before every posterior step. Pasting alone
-leaves a jump wherever the network's guess next to a keyframe disagrees with it (measured: about 4x
+leaves a jump wherever the network's guess next to a keyframe disagrees with it (measured: 3-4x
 the ordinary frame-to-frame step with the shipped head model), so the correction made at each known
 frame is spread to its unknown neighbours with a raised-cosine falloff (``EditBlend``) — an additive
 offset layer, as an animator would key it. Known frames stay exact; the correction is linear, so
@@ -133,17 +133,9 @@ class DataSpaceState:
                           for sl in _chunks(self.x.shape[1])], dim=1)
 
     def step(self, h: torch.Tensor, step: Step) -> None:
-        delta = None
-        if self.blend is not None:   # corrections at the known frames (the decoder is per frame)
-            k = self.blend.known
-            delta = self.known[None, k] - _clamp(self.model.decode_frames(h[:, k]), self.box)
+        delta = _known_corrections(self.model, h, self.known, self.blend, self.box)
         for sl in _chunks(self.x.shape[1]):
-            x0 = _clamp(self.model.decode_frames(h[:, sl]), self.box)
-            if self.mask is not None:
-                known, mask = self._edit(sl)
-                if delta is not None:
-                    self.blend.apply(x0, delta, sl)
-                torch.where(mask[..., None], known, x0, out=x0)
+            x0 = _edited_x0(self.model, h, sl, self.box, self.known, self.mask, self.blend, delta)
             xs = self.x[:, sl]
             xs.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
             if step.sigma > 0.0:
@@ -190,18 +182,28 @@ class EncoderSpaceState:
     def result(self) -> torch.Tensor:
         s, n, _ = self.h.shape
         out = torch.empty(s, n, self.out_features)
-        delta = None
-        if self.blend is not None:
-            k = self.blend.known
-            delta = self.known[None, k] - _clamp(self.model.decode_frames(self.h[:, k]), self.box)
+        delta = _known_corrections(self.model, self.h, self.known, self.blend, self.box)
         for sl in _chunks(n):
-            x0 = _clamp(self.model.decode_frames(self.h[:, sl]), self.box)
-            if self.mask is not None:
-                if delta is not None:
-                    self.blend.apply(x0, delta, sl)
-                torch.where(self.mask[None, sl, None], self.known[None, sl], x0, out=x0)
-            out[:, sl] = x0
+            out[:, sl] = _edited_x0(self.model, self.h, sl, self.box, self.known, self.mask, self.blend, delta)
         return out
+
+
+def _known_corrections(model: Denoiser, h: torch.Tensor, known, blend: EditBlend | None, box):
+    """``known - x0`` at the known frames ``[S, K, D]`` for the blend (the decoder is per frame, so
+    only those frames are decoded); None without a blend."""
+    if blend is None:
+        return None
+    return known[None, blend.known] - _clamp(model.decode_frames(h[:, blend.known]), box)
+
+
+def _edited_x0(model: Denoiser, h: torch.Tensor, sl: slice, box, known, mask, blend, delta) -> torch.Tensor:
+    """Decoded x0 of the frames ``sl``: kept in the box, corrections blended in, known frames pasted."""
+    x0 = _clamp(model.decode_frames(h[:, sl]), box)
+    if mask is not None:
+        if delta is not None:
+            blend.apply(x0, delta, sl)
+        torch.where(mask[None, sl, None], known[None, sl], x0, out=x0)
+    return x0
 
 
 def _box(bounds: dict | None, name: str):
