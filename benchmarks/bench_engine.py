@@ -59,8 +59,19 @@ def run_part(model, frames: int, sampler: str, steps: int, guidance: float, seed
     sch = make_scheduler(sampler, NoiseSchedule(500))
     t0 = time.perf_counter()
     sample(model, cond, sch, steps=steps, samples=1, out_features=model.decoder.out_features,
-           guidance=guidance, generator=torch.Generator().manual_seed(seed), space=space)
+           guidance=guidance, generator=torch.Generator().manual_seed(seed), space=space,
+           bounds=wide_bounds(model))
     return time.perf_counter() - t0
+
+
+def wide_bounds(model) -> dict:
+    """A training-data box like the shipped checkpoints carry (never reached here): the clamp's
+    cost is part of every figure."""
+    d, c = model.decoder.out_features, model.encoder.out_features
+    box = {"bounds.x0_low": torch.full((d,), -1e6), "bounds.x0_high": torch.full((d,), 1e6)}
+    if model.linear_input:
+        box.update({"bounds.u0_low": torch.full((c,), -1e6), "bounds.u0_high": torch.full((c,), 1e6)})
+    return box
 
 
 def audio_encoding(seconds: float) -> str:
