@@ -24,6 +24,7 @@ from difface_usd.stage.output import (applied_edits, attach_layer, check_output,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
+from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 from difface_usd.stage.writer import TargetResult, write_result_layer
 
 @dataclass
@@ -120,7 +121,7 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
 
 
 def check_topology(target: Target, face_model) -> None:
-    """The mesh must have the model's vertex count and a valid face list."""
+    """The mesh must have the model's vertex count, its vertex order and a valid face list."""
     face = target.face
     if face is None or face_model is None:
         return
@@ -128,6 +129,11 @@ def check_topology(target: Target, face_model) -> None:
     if len(face.rest) != expected:
         raise TopologyError(f"{face.path}: mesh has {len(face.rest)} points, the face model "
                             f"{face_model.path} expects {expected}")
+    stretch = neighbour_stretch(face_model.template, face.rest)
+    if stretch > MAX_STRETCH:
+        raise TopologyError(f"{face.path}: mesh has the {expected} points of the face model {face_model.path} "
+                            f"but not its vertex order (the template's neighbouring vertices lie {stretch:.0f}x "
+                            f"farther apart on it); re-export it without reordering points")
     if face.face_indices.size and (face.face_indices.min() < 0 or face.face_indices.max() >= expected):
         raise TopologyError(f"{face.path}: faceVertexIndices reach outside the {expected} points")
     if int(face.face_counts.sum()) != face.face_indices.size:

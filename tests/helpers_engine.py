@@ -55,8 +55,9 @@ def make_clip(index: int, n_vertices: int = 40, seconds: float = 3.0, subject: s
                 vertices=vertices.astype(np.float32), template=template, head=head)
 
 
-def make_dataset(n_clips: int = 8, n_vertices: int = 40, seconds: float = 3.0) -> list[Clip]:
-    template = make_template(n_vertices)
+def make_dataset(n_clips: int = 8, n_vertices: int = 40, seconds: float = 3.0,
+                 template: np.ndarray | None = None) -> list[Clip]:
+    template = make_template(n_vertices) if template is None else template
     return [make_clip(i, n_vertices, seconds, subject=f"s{i % 2}", template=template) for i in range(n_clips)]
 
 

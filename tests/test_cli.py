@@ -123,7 +123,8 @@ def test_demo_on_the_default_head(tmp_path):
 
     if not demo_audio().is_file():
         pytest.skip("the bundled demo clip is not in this checkout")
-    clips = make_dataset(n_clips=3, n_vertices=len(default_head().points), seconds=1.5)
+    head = default_head()
+    clips = make_dataset(n_clips=3, n_vertices=len(head.points), seconds=1.5, template=head.points)
     for part in ("face", "head"):
         train(clips, tmp_path / "model", TrainConfig(part=part, steps=10, batch_size=2, window=30, channels=[8, 16],
                                                      encoder="logmel", diffusion_steps=20, sampler="ddim",

@@ -225,6 +225,40 @@ def test_topology_mismatch_names_prim(tmp_path, tiny_model):
     assert digest_files(tmp_path) == before
 
 
+def test_reordered_points_are_refused_with_the_prim_named():
+    """The model's vertex count but another vertex order (a DCC re-export that renumbered points)."""
+    from types import SimpleNamespace
+
+    from difface_usd.assets import default_head
+    from difface_usd.pipeline import check_topology
+
+    head = default_head()
+    model = SimpleNamespace(template=head.points, path="face.safetensors")
+
+    def target(points):
+        face = SimpleNamespace(path="/Shot/Head/Face", rest=points, face_indices=head.faces.ravel(),
+                               face_counts=np.full(len(head.faces), 3))
+        return SimpleNamespace(face=face)
+
+    check_topology(target(head.points * 100.0), model)                       # another scale: fine
+    shuffled = head.points[np.random.default_rng(3).permutation(len(head.points))]
+    with pytest.raises(TopologyError, match="/Shot/Head/Face: .*not its vertex order"):
+        check_topology(target(shuffled), model)
+
+
+def test_same_order_on_another_scale_and_place_is_accepted():
+    from difface_usd.assets import default_head
+    from difface_usd.topology import MAX_STRETCH, neighbour_stretch
+
+    head = default_head()
+    moved = head.points * 100.0 + np.float32(3.0)                 # centimetres, elsewhere
+    posed = head.pose(np.full((1, len(head.blendshapes)), 0.5))[0]  # every target half on
+    assert neighbour_stretch(head.points, moved) == pytest.approx(1.0, abs=1e-4)
+    assert neighbour_stretch(head.points, posed) < 1.5
+    shuffled = head.points[np.random.default_rng(0).permutation(len(head.points))]
+    assert neighbour_stretch(head.points, shuffled) > 5 * MAX_STRETCH
+
+
 @pytest.mark.parametrize("output", ["nowhere/r.usdc", "head.usda", "line.wav"])
 def test_unwritable_or_published_output_refused(tmp_path, tiny_model, output):
     shot = tiny_shot(tmp_path)

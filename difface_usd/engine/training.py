@@ -235,7 +235,7 @@ def _build(cfg: TrainConfig, train_clips: list[Clip], feature_dim: int, styles: 
         template, scale = face_normalisation(train_clips)
         kw = {"channels": cfg.channels} if cfg.channels else {}
         model = FaceDenoiser(template.shape[0], feature_dim, n_styles=n_styles, **kw)
-        return model, {"scale": scale}, {"template": torch.from_numpy(template)}
+        return model, {"scale": scale}, {"template": torch.tensor(template)}   # a copy: assets are read-only
     mean, std = head_normalisation(train_clips)
     kw = {"channels": cfg.channels} if cfg.channels else {}
     return HeadDenoiser(feature_dim, n_styles=n_styles, **kw), {"mean": mean.tolist(), "std": std.tolist()}, {}
