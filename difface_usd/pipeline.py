@@ -24,8 +24,8 @@ from difface_usd.stage.output import (applied_edits, attach_layer, check_output,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
-from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 from difface_usd.stage.writer import TargetResult, write_result_layer
+from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
 @dataclass
 class Plan:

@@ -15,7 +15,6 @@ def corpus_stats(root: str | Path) -> dict:
     root = Path(root)
     manifest = read_manifest(root)
     head = default_head()
-    basis = head.basis().reshape(len(head.blendshapes), -1)
     upper, lower = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
     out = {"summary": manifest["summary"], "bytes_on_disk": sum(p.stat().st_size for p in root.rglob("*") if p.is_file()),
            "augmentation": dict(Counter(c["augmentation"]["kind"] for c in manifest["clips"])),
@@ -26,7 +25,7 @@ def corpus_stats(root: str | Path) -> dict:
     head_degrees = []
     for clip in manifest["clips"]:
         motion = read_clip_motion(root / clip["motion"])
-        verts = ((motion["weights"] @ basis).reshape(len(motion["weights"]), -1, 3) + head.points)
+        verts = head.pose(motion["weights"])
         rate = bilabial_closure_rate(verts, upper, lower, motion["phones"], float(motion["fps"]))
         if np.isfinite(rate):
             per_split.setdefault(clip["split"], []).append(rate)
@@ -56,7 +55,6 @@ def style_ambiguity(root: str | Path, split: str = "test", clips: int | None = N
     root = Path(root)
     manifest = read_manifest(root)
     head = default_head()
-    basis = head.basis().reshape(len(head.blendshapes), -1)
     upper, lower = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
     train_styles = [SpeakingStyle(**a["style"]) for a in manifest["actors"].values() if a["split"] == "train"]
     chosen = [c for c in manifest["clips"] if c["split"] == split and c["augmentation"]["kind"] == "none"]
@@ -65,8 +63,7 @@ def style_ambiguity(root: str | Path, split: str = "test", clips: int | None = N
         raise ValueError(f"{root}: no unaugmented '{split}' clips or no train actors")
 
     def aperture(weights):
-        verts = (np.clip(weights, 0.0, 1.0) @ basis).reshape(len(weights), -1, 3) + head.points
-        return lip_aperture(verts, upper, lower)
+        return lip_aperture(head.pose(np.clip(weights, 0.0, 1.0)), upper, lower)
 
     floors = []
     for clip in chosen:

@@ -228,8 +228,8 @@ def synthesize(audio, *, model=None, seed: int = 0, samples: int = 1, steps: int
     provenance = {"tool": "difface-usd", "tool_version": __version__, "seed": int(seed), "samples": samples,
                   "audio_sha256": audio_hash, "frames": n_frames, "fps": fps,
                   "parts": {j.lm.part: j.provenance(_part_seed(seed, j.lm.part)) for j in jobs},
-                  "edits": {f"{p}_known_frames": int(j.mask.sum()) if j.mask is not None else 0
-                            for p, j in ((j.lm.part, j) for j in jobs)}}
+                  "edits": {f"{j.lm.part}_known_frames": int(j.mask.sum()) if j.mask is not None else 0
+                            for j in jobs}}
     return Synthesis(face=face, head=head, fps=fps, provenance=provenance)
 
 

@@ -252,29 +252,29 @@ def prediction_bounds(model: Denoiser, data: list[PreparedClip], base: dict | No
     model at s = 1, one frame grew to over a metre. For a linear-input model also the same box
     for ``W_e x0`` (no bias), the only part of x0 that encoder-space sampling carries.
     ``base``: bounds of the checkpoint being fine-tuned, kept as part of the box."""
-    low = high = u_low = u_high = None
-    weight = model.encoder.weight.detach() if model.linear_input else None
-    with torch.no_grad():
-        for clip in data:
-            t = clip.target
-            lo, hi = t.amin(0), t.amax(0)
-            low = lo if low is None else torch.minimum(low, lo)
-            high = hi if high is None else torch.maximum(high, hi)
-            if weight is not None:
-                u = t @ weight.T
-                lo, hi = u.amin(0), u.amax(0)
-                u_low = lo if u_low is None else torch.minimum(u_low, lo)
-                u_high = hi if u_high is None else torch.maximum(u_high, hi)
+    targets = [clip.target for clip in data]
+    boxes = {"x0": _extent(targets)}
+    if model.linear_input:
+        with torch.no_grad():
+            weight = model.encoder.weight.detach()
+            boxes["u0"] = _extent(t @ weight.T for t in targets)
     out = {}
-    for name, lo, hi in (("x0", low, high), ("u0", u_low, u_high)):
-        if lo is None:
-            continue
+    for name, (lo, hi) in boxes.items():
         pad = (BOUNDS_MARGIN * (hi - lo)).clamp(min=0.1)
         lo, hi = lo - pad, hi + pad
         if base and f"bounds.{name}_low" in base:
             lo, hi = torch.minimum(lo, base[f"bounds.{name}_low"]), torch.maximum(hi, base[f"bounds.{name}_high"])
         out[f"bounds.{name}_low"], out[f"bounds.{name}_high"] = lo.contiguous(), hi.contiguous()
     return out
+
+
+def _extent(rows) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-column (min, max) over ``[F, D]`` tensors."""
+    low = high = None
+    for r in rows:
+        lo, hi = r.amin(0), r.amax(0)
+        low, high = (lo, hi) if low is None else (torch.minimum(low, lo), torch.maximum(high, hi))
+    return low, high
 
 
 def _add_style(model: Denoiser) -> int:
