@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from difface_usd import evaluation, metrics
+from difface_usd.atomic import write_text
 from difface_usd.datasets import open_dataset
 
 
@@ -129,9 +129,7 @@ def sweep_svg(sweeps: list[dict], path: Path) -> None:
         y = pad - 30 + 14 * sweeps.index(s)
         parts.append(f'<text x="{pad+8}" y="{y}" fill="{c}">{s["split"]}</text>')
     parts.append("</svg>")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(parts) + "\n")
-    os.replace(tmp, path)
+    write_text(path, "\n".join(parts) + "\n")
 
 
 def main(argv=None) -> int:
@@ -167,9 +165,7 @@ def main(argv=None) -> int:
 
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".json.tmp")
-    tmp.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp, out.with_name(out.name + ".json"))
+    write_text(out.with_name(out.name + ".json"), json.dumps(result, indent=2) + "\n")
     sweep_svg(result["sweeps"], out.with_name(out.name + "_sweep.svg"))
     print(json.dumps(result, indent=2))
     return 0
