@@ -104,7 +104,6 @@ class EditBlend:
         w_r = falloff(dr) * smooth * has_r
         w_l[mask], w_r[mask] = 1.0, 0.0                               # a known frame takes its own
         self.w_l, self.w_r = w_l.float()[:, None], w_r.float()[:, None]
-        self.mask = mask
 
     def apply(self, x0: torch.Tensor, delta: torch.Tensor, sl: slice = slice(None)) -> None:
         """``x0 [S, T_sl, D] += spread(delta)`` in place; ``delta [S, K, D]`` = known - x0 at the
