@@ -23,6 +23,7 @@ from difface_usd.stage.layers import attach_sublayer, check_attachable, read_pro
 from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
+from difface_usd.stage.skel_plan import SkelPlan, plan_skel
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.writer import TargetResult, write_result_layer
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
@@ -35,6 +36,7 @@ class Plan:
     edits: list[Edit]
     face: PartPlan | None = None
     head: PartPlan | None = None
+    skel: SkelPlan | None = None          # blendshape output (difface:output), None = points only
 
 
 @dataclass
@@ -72,6 +74,7 @@ def plan_edits(stage, targets: list[Target], output: str) -> list[Plan]:
     for target in targets:
         edits = read_edits(target_prim_objects(stage, target), target.shot, n_vertices(target), applied)
         plan = Plan(target, edits)
+        plan.skel = plan_skel(stage, target.face.path, target.face.rest) if target.face is not None else None
         if edits and target.face is not None:
             plan.face = plan_part(edits, "face", target.shot,
                                   current_points(stage.GetPrimAtPath(target.face.path), target.shot))
@@ -116,6 +119,8 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
             "edits": [e.key for e in plan.edits],
             "facePlan": _part_fingerprint(plan.face), "headPlan": _part_fingerprint(plan.head),
         })
+        if plan.skel is not None:          # only then: points-only requests keep their earlier hashes
+            items[-1]["skel"] = plan.skel.fingerprint()
     blob = json.dumps({"tool": __version__, "targets": items}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -174,14 +179,20 @@ def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, 
     if t.head is not None:
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
         result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
+    if plan.skel is not None:
+        result.skel = plan.skel.result(result.points, str(result.host))
+        if plan.skel.replaces_points:
+            result.points = None       # a point cache would hide the blendshape animation in DCCs
     return result, synthesis.provenance
 
 
 def written_properties(plans: list[Plan]) -> list[str]:
     props = []
     for plan in plans:
-        if plan.target.face is not None:
+        if plan.target.face is not None and (plan.skel is None or not plan.skel.replaces_points):
             props += [f"{plan.target.face.path}.points", f"{plan.target.face.path}.extent"]
+        if plan.skel is not None:
+            props += plan.skel.written_properties()
         if plan.target.head is not None:
             props += [f"{plan.target.head.path}.xformOpOrder"]
     return props

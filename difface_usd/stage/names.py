@@ -17,6 +17,8 @@ CONDITIONING = "difface:conditioning"
 STYLE = "difface:style"
 OUTPUT_LAYER = "difface:outputLayer"
 PIVOT = "difface:pivot"
+OUTPUT = "difface:output"                      # points | blendShapes | both (DiffaceFaceAPI)
+NAME_MAP = "difface:blendShapeNameMap"
 
 # Ops the result layer appends to the head's own xformOpOrder (turn about the neck pivot).
 PIVOT_OP = "xformOp:translate:diffacePivot"
@@ -26,6 +28,11 @@ RESULT_OPS = (PIVOT_OP, ORIENT_OP, INVERSE_PIVOT_OP)
 
 VARIANT_SET = "diffaceSample"
 PROVENANCE_KEY = "difface"   # customLayerData key of a result layer
+
+# The blendshape rig difface authors (difface rig) and the animation a result binds to it.
+RIG_SKELETON = "DiffaceSkel"
+RIG_JOINT = "root"
+ANIMATION = "DiffaceAnimation"
 
 
 def edit_attr(name: str, prop: str) -> str:

@@ -14,6 +14,7 @@ from pxr import Gf, Sdf, Vt
 
 from difface_usd.stage import names
 from difface_usd.stage.layers import atomic_export
+from difface_usd.stage.skel_writer import SkelResult, bind_animation, write_animation
 from difface_usd.stage.timing import Shot
 
 
@@ -28,10 +29,11 @@ class TargetResult:
     orient: np.ndarray | None = None      # [S, N, 4] (w, x, y, z)
     pivot: np.ndarray | None = None       # [3]
     head_ops: list[str] | None = None     # the head's own op order
+    skel: SkelResult | None = None        # blendshape weights (points is None for output "blendShapes")
 
     @property
     def samples(self) -> int:
-        return len(self.points if self.points is not None else self.orient)
+        return next(len(a) for a in (self.points, self.orient, self.skel and self.skel.weights) if a is not None)
 
     @property
     def host(self) -> Sdf.Path:
@@ -106,10 +108,14 @@ def build_result_layer(results: list[TargetResult], tcps: float, provenance: dic
             times = result.shot.times
             if result.head_path is not None:
                 _write_head_ops(layer, result)
+            if result.skel is not None and result.skel.bind:
+                bind_animation(layer, result.skel)
             for s in range(result.samples):
                 root = _sample_root(layer, result, s)
-                if result.face_path is not None:
+                if result.face_path is not None and result.points is not None:
                     _write_points(layer, _in_sample(root, result.host, result.face_path), times, result.points[s])
+                if result.skel is not None:
+                    write_animation(layer, _in_sample(root, result.host, result.skel.animation), result.skel, s, times)
                 if result.head_path is not None:
                     _write_orient(layer, _in_sample(root, result.host, result.head_path), times, result.orient[s])
     return layer

@@ -1,0 +1,85 @@
+"""Blendshape output of one target: read its rig and output mode, solve the weights of a result.
+
+``plan_skel`` runs with the other reads, before any sampling, so a bad rig, name map or output
+mode fails the run before anything is written. The weights are solved on the rig's own targets
+(those an ARKit channel drives) around the mesh's rest pose, so re-posing the rig from them gives
+the closest points its shapes can make.
+"""
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+
+import numpy as np
+from pxr import Usd, UsdSkel, Vt
+
+from difface_usd.blendshapes.names import Matching
+from difface_usd.blendshapes.solver import WeightSolver
+from difface_usd.errors import StageError
+from difface_usd.stage.skel import BLENDSHAPES, BOTH, POINTS, Rig, RigError, read_output_mode, read_rig, rig_matching
+from difface_usd.stage.skel_writer import SkelResult, animation_path
+
+
+@dataclass
+class SkelPlan:
+    mode: str
+    rig: Rig
+    matching: Matching
+    basis: np.ndarray               # [K, V, 3] offsets of the driven targets
+    rest: np.ndarray                # [V, 3] the mesh's rest points
+    rest_pose: tuple                # the skeleton's rest (translations, rotations, scales)
+
+    @property
+    def replaces_points(self) -> bool:
+        """Output "blendShapes": the weights deform the mesh, no points are written."""
+        return self.mode == BLENDSHAPES
+
+    def fingerprint(self) -> dict:
+        digest = hashlib.sha256(np.ascontiguousarray(self.basis).tobytes()).hexdigest()
+        return {"mode": self.mode, "skeleton": self.rig.skeleton, "targets": list(self.matching.driven_targets),
+                "channels": [self.matching.channel_of[t] for t in self.matching.driven_targets], "basis": digest}
+
+    def written_properties(self) -> list[str]:
+        return [f"{self.rig.skeleton}.skel:animationSource"] if self.mode != BOTH else []
+
+    def result(self, points: np.ndarray, host: str) -> SkelResult:
+        """The weights of ``points`` [S, N, V, 3] for this rig, as the writer takes them."""
+        weights = WeightSolver(self.basis, self.rest).solve(points)
+        translations, rotations, scales = self.rest_pose
+        return SkelResult(mesh=self.rig.mesh, skeleton=self.rig.skeleton, animation=animation_path(host),
+                          shape_names=self.matching.driven_targets, joints=Vt.TokenArray(list(self.rig.joints)),
+                          translations=translations, rotations=rotations, scales=scales, weights=weights,
+                          bind=self.mode != BOTH)
+
+
+def _rest_pose(stage: Usd.Stage, rig: Rig) -> tuple:
+    skeleton = UsdSkel.Skeleton(stage.GetPrimAtPath(rig.skeleton))
+    rest = skeleton.GetRestTransformsAttr().Get()
+    if rest is None or len(rest) != len(rig.joints):
+        raise RigError(f"{rig.skeleton}: needs one restTransforms entry per joint ({len(rig.joints)})")
+    return UsdSkel.DecomposeTransforms(rest)
+
+
+def _check_no_point_cache(mesh: Usd.Prim) -> None:
+    """Animated points from another layer would hide the blendshape animation in every DCC."""
+    points = mesh.GetAttribute("points")
+    if points.GetNumTimeSamples():
+        layer = points.GetPropertyStack(points.GetTimeSamples()[0])[0].layer
+        raise StageError(f"{mesh.GetPath()}: points are time-sampled in {layer.realPath or layer.identifier}, which "
+                         "would hide the blendshape animation; detach that result, or set difface:output to both")
+
+
+def plan_skel(stage: Usd.Stage, mesh_path: str, rest: np.ndarray) -> SkelPlan | None:
+    """The blendshape plan of a DiffaceFaceAPI mesh, None when it outputs points only."""
+    mesh = stage.GetPrimAtPath(mesh_path)
+    mode = read_output_mode(mesh)
+    if mode == POINTS:
+        return None
+    rig = read_rig(mesh)
+    matching = rig_matching(mesh, rig)
+    if mode != BOTH:
+        _check_no_point_cache(mesh)
+    offsets = rig.offsets(stage, len(rest))
+    driven = [rig.targets.index(t) for t in matching.driven_targets]
+    return SkelPlan(mode=mode, rig=rig, matching=matching, basis=offsets[driven], rest=np.asarray(rest, np.float32),
+                    rest_pose=_rest_pose(stage, rig))
