@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("evaluate", "Compute metrics for a model on a dataset split."),
     "corpus": ("corpus", "Build the synthetic speech-to-motion corpus."),
     "asset": ("asset", "Build the default head asset from anny's CC0 data."),
+    "rig": ("rig", "Write an asset's ARKit blendshape rig (UsdSkel) into an overlay layer."),
+    "export": ("export", "Write a take's ARKit curves as a Live Link Face CSV or JSON."),
 }
 
 

@@ -10,9 +10,10 @@ from difface_cli.commands.process import print_summary, sampling_options, step_p
 
 
 def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, head_asset: str | None = None,
-               force: bool = False, progress=None, **overrides):
+               force: bool = False, progress=None, output_mode: str | None = None, **overrides):
     """Write OUT (shot) + OUT.head.usda (the default head, unless ``head_asset`` is referenced
-    instead), process into OUT.difface.usdc and attach it.
+    instead), process into OUT.difface.usdc and attach it. With an ``output_mode`` other than
+    points, the default head is rigged first (OUT.head.rig.usdc, referenced by the shot).
 
     On any error the files this call created are removed again.
     """
@@ -27,7 +28,8 @@ def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, 
         raise OutputError(f"{out_path}: the shot must be a .usda, .usd or .usdc file")
     asset_path = Path(head_asset).absolute() if head_asset else out_path.with_name(f"{out_path.stem}.head.usda")
     result_path = out_path.with_name(f"{out_path.stem}.difface.usdc")
-    mine = [out_path, result_path] + ([] if head_asset else [asset_path])
+    rig_path = out_path.with_name(f"{out_path.stem}.head.rig.usdc") if output_mode not in (None, "points") else None
+    mine = [out_path, result_path] + ([] if head_asset else [asset_path] + ([rig_path] if rig_path else []))
     existing = [p for p in mine if p.exists()]
     if existing and not force:
         raise OutputError(f"{existing[0]}: exists (use --force to replace the shot)")
@@ -36,8 +38,12 @@ def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, 
         if not head_asset:
             head = default_head()
             write_head_asset(asset_path, head.points, head.faces, head.pivot)
+            if rig_path:
+                from difface_usd.stage.rig import write_rig_layer
+
+                asset_path = Path(write_rig_layer(asset_path, rig_path).layer)
         write_shot(out_path, asset_path, audio=os.path.abspath(audio), tcps=tcps, start=start,
-                   duration=len(samples) / rate)
+                   duration=len(samples) / rate, output=output_mode)
         return process_stage(out_path, output=str(result_path), attach=True, force=force, progress=progress,
                              **overrides)
     except BaseException:
@@ -55,13 +61,20 @@ def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, 
 @click.option("--start", type=float, default=1.0, show_default=True, help="First frame of the shot.")
 @click.option("--head-asset", type=click.Path(exists=True, dir_okay=False),
               help="Reference this head asset (a DiffaceFaceAPI mesh under its defaultPrim) instead of the default head.")
+@click.option("--output-mode", help="difface:output of the mesh: points (default), blendShapes or both "
+              "(the default head is rigged for them).")
 @sampling_options
 @click.option("--force", is_flag=True, help="Replace an existing shot of that name.")
-def command(audio, out, tcps, start, head_asset, model, samples, seed, steps, sampler, guidance, as_json, force):
+def command(audio, out, tcps, start, head_asset, output_mode, model, samples, seed, steps, sampler, guidance,
+            as_json, force):
     """Make a new shot for AUDIO (default head, audio prim, APIs applied) and process it."""
+    if output_mode is not None:
+        from difface_usd.stage.skel import check_output_mode
+
+        check_output_mode(output_mode, "--output-mode")
     with step_progress(not as_json) as progress:
         summary = synth_shot(audio, out, tcps=float(tcps), start=start, head_asset=head_asset, force=force,
-                             progress=progress,
+                             progress=progress, output_mode=output_mode,
                              model=model, samples=samples, seed=seed, steps=steps, sampler=sampler,
                              guidance=guidance)
     print_summary(summary, as_json)

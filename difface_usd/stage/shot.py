@@ -66,12 +66,13 @@ def face_in_asset(head_asset: str | os.PathLike) -> Sdf.Path:
 
 def write_shot(shot_path: str | os.PathLike, head_asset: str | os.PathLike, *, audio: str | None,
                tcps: float = 24.0, start: float = 1.0, media_offset: float = 0.0, duration: float = 1.0,
-               samples: int = 1, seed: int = 0) -> Path:
+               samples: int = 1, seed: int = 0, output: str | None = None) -> Path:
     """A shot referencing ``head_asset`` at ``/Shot/Head``, with ``audio`` playing from ``start``.
 
     The asset's defaultPrim is referenced; its DiffaceFaceAPI mesh gets the audio and settings.
 
     ``duration`` (seconds) sets the stage's end time code (the processor itself follows the audio).
+    ``output`` authors ``difface:output`` (points / blendShapes / both) on the mesh.
     """
     shot_path = Path(shot_path).absolute()
     face_path = face_in_asset(head_asset)
@@ -85,6 +86,8 @@ def write_shot(shot_path: str | os.PathLike, head_asset: str | os.PathLike, *, a
     stage.GetPrimAtPath(HEAD_PATH).SetSpecifier(Sdf.SpecifierDef)
     face.CreateAttribute(names.SAMPLES, Sdf.ValueTypeNames.Int, variability=Sdf.VariabilityUniform).Set(samples)
     face.CreateAttribute(names.SEED, Sdf.ValueTypeNames.Int, variability=Sdf.VariabilityUniform).Set(seed)
+    if output is not None:
+        face.CreateAttribute(names.OUTPUT, Sdf.ValueTypeNames.Token, variability=Sdf.VariabilityUniform).Set(output)
     if audio is not None:
         clip = UsdMedia.SpatialAudio.Define(stage, AUDIO_PATH)
         clip.CreateFilePathAttr(Sdf.AssetPath(relative_asset_path(stage.GetRootLayer(), audio, base=shot_path.parent)))

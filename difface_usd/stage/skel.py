@@ -30,13 +30,17 @@ def output_tokens() -> list[str]:
     return [str(t) for t in definition.GetAttributeDefinition(names.OUTPUT).GetMetadata("allowedTokens")]
 
 
+def check_output_mode(value: str, where: str) -> str:
+    allowed = output_tokens()
+    if value not in allowed:
+        raise RigError(f"{where}: {names.OUTPUT} is {value!r}; allowed: {', '.join(allowed)}")
+    return value
+
+
 def read_output_mode(prim: Usd.Prim) -> str:
     attr = prim.GetAttribute(names.OUTPUT)
     value = str(attr.Get()) if attr and attr.Get() is not None else POINTS
-    allowed = output_tokens()
-    if value not in allowed:
-        raise RigError(f"{prim.GetPath()}: {names.OUTPUT} is {value!r}; allowed: {', '.join(allowed)}")
-    return value
+    return check_output_mode(value, str(prim.GetPath()))
 
 
 def read_name_map(prim: Usd.Prim) -> NameMap | None:
