@@ -93,6 +93,8 @@ def _author_targets(stage: Usd.Stage, mesh: Usd.Prim, targets: dict[str, np.ndar
             raise RigError(f"{mesh.GetPath().AppendChild(name)}: exists already; cannot add the {name} target there")
         shape = UsdSkel.BlendShape.Define(stage, mesh.GetPath().AppendChild(name))
         moved = np.nonzero(np.abs(offsets).max(axis=1) > SPARSE_EPS)[0].astype(np.int32)
+        if not len(moved):          # empty pointIndices would read as "every point": keep one zero offset
+            moved = np.zeros(1, np.int32)
         shape.CreateOffsetsAttr(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(offsets[moved], np.float32)))
         shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moved))
         paths.append(shape.GetPath())

@@ -162,3 +162,38 @@ def animation_problems(stage: Usd.Stage, rig: Rig) -> list[str]:
                             f"{len(shape_names)} blendShapes")
             break
     return problems
+
+
+def skel_problems(stage: Usd.Stage) -> tuple[list[str], list[str]]:
+    """(errors, warnings) of every blendshape rig on ``stage``: each mesh that has UsdSkel
+    blendshapes, and each DiffaceFaceAPI mesh whose ``difface:output`` needs them."""
+    errors: list[str] = []
+    warnings: list[str] = []
+    for prim in stage.Traverse():
+        wants = False
+        if prim.HasAPI(names.FACE_API):
+            try:
+                wants = read_output_mode(prim) != POINTS
+            except DifaceError as exc:
+                errors.append(str(exc))
+                continue
+        has = prim.HasAPI(UsdSkel.BindingAPI) and bool(UsdSkel.BindingAPI(prim).GetBlendShapesAttr().Get())
+        if not (wants or has):
+            continue
+        problems = rig_problems(prim)
+        if problems:
+            errors += problems
+            continue
+        rig = read_rig(prim)
+        errors += animation_problems(stage, rig)
+        if not prim.HasAPI(names.FACE_API):
+            continue
+        try:
+            matching = rig_matching(prim, rig)
+        except DifaceError as exc:
+            errors.append(str(exc))
+            continue
+        if matching.unmapped:
+            warnings.append(f"{prim.GetPath()}: blendshape target(s) {', '.join(matching.unmapped)} take no ARKit "
+                            f"channel (not driven)")
+    return errors, warnings

@@ -15,6 +15,7 @@ from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import shadowing_opinions
 from difface_usd.stage.models import face_config
 from difface_usd.stage.request import Target, api_prims, read_target, target_prims
+from difface_usd.stage.skel import skel_problems
 
 
 @dataclass(frozen=True)
@@ -99,5 +100,11 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
     return problems
 
 
+def skel_binding_problems(stage: Usd.Stage) -> list[Problem]:
+    errors, warnings = skel_problems(stage)
+    return ([Problem("error", *_split(m), "difface:SkelBinding") for m in errors] +
+            [Problem("warning", *_split(m), "difface:SkelBinding") for m in warnings])
+
+
 def validate_stage(stage: Usd.Stage, model: str | None = None) -> list[Problem]:
-    return usd_problems(stage) + difface_problems(stage, model)
+    return usd_problems(stage) + difface_problems(stage, model) + skel_binding_problems(stage)
