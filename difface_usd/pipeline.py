@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from difface_usd import __version__
-from difface_usd.errors import OutputError, StageError, TopologyError
+from difface_usd.errors import EditError, OutputError, StageError, TopologyError
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
@@ -170,7 +170,8 @@ def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, 
         sampler=t.settings.sampler, guidance=t.settings.guidance,
         edits=_engine_edits(plan, fps, n_model) if plan.edits else None,
         frames=n_model if t.audio is None else None,
-        template=t.face.rest if t.face else None, parts=t.parts, progress=progress,
+        template=t.face.rest if t.face and not (plan.skel and plan.skel.retarget) else None, parts=t.parts,
+        progress=progress,
         style=t.settings.style or None)
     result = TargetResult(t.shot)
     if t.face is not None:
@@ -220,7 +221,14 @@ def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
         key = plan.target.settings.model or ""
         if key not in loaded:
             loaded[key] = load_models(plan.target.settings.model)
-        check_topology(plan.target, loaded[key].face if plan.target.face else None)
+        face_model = loaded[key].face if plan.target.face else None
+        if plan.skel is not None:
+            plan.skel.retarget = plan.skel.needs_retarget(face_model)
+            if plan.skel.retarget and plan.face is not None:
+                raise EditError(f"{plan.target.face.path}: face edits on a character driven through ARKit weights "
+                                "are not supported; edit the weights in the DCC")
+        if plan.skel is None or not plan.skel.retarget:
+            check_topology(plan.target, face_model)
     hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
     return loaded, hashes
 

@@ -24,19 +24,22 @@ from helpers_usd import N_VERTICES, digest_files, tiny_head, tiny_model, write_w
 
 FACE = "/Shot/Head/Face"
 HEAD = default_head()
-LIP_IDS = HEAD.regions["lips"][:N_VERTICES]
 
 
-def tiny_transfer(points):
-    """Default-head points -> the tiny mesh: its vertices follow 40 lip vertices of the head."""
-    return points[..., LIP_IDS, :] - HEAD.points[LIP_IDS] + make_template(N_VERTICES)
+def transfer_to_tiny(n_vertices=N_VERTICES):
+    """Default-head points -> a tiny mesh whose vertices follow the head's first lip vertices."""
+    ids = HEAD.regions["lips"][:n_vertices]
+    return lambda points: points[..., ids, :] - HEAD.points[ids] + make_template(n_vertices)
 
 
-def rigged_shot(folder, *, output="blendShapes", samples=1, rig=True):
+tiny_transfer = transfer_to_tiny()
+
+
+def rigged_shot(folder, *, output="blendShapes", samples=1, rig=True, n_vertices=N_VERTICES):
     folder.mkdir(parents=True, exist_ok=True)
-    asset = tiny_head(folder / "head.usda")
+    asset = tiny_head(folder / "head.usda", n_vertices)
     if rig:
-        asset = write_rig_layer(asset, folder / "head.rig.usda", transfer=tiny_transfer).layer
+        asset = write_rig_layer(asset, folder / "head.rig.usda", transfer=transfer_to_tiny(n_vertices)).layer
     wav = write_wav(folder / "line.wav")
     return write_shot(folder / "shot.usda", asset, audio=str(wav), duration=2.0, samples=samples, output=output)
 
@@ -264,3 +267,30 @@ def test_validate_reports_a_broken_animation_binding(tmp_path, tiny_model):
     problems = [str(p) for p in validate_stage(stage) if p.check == "difface:SkelBinding"]
     assert any("bogus is not a blendshape of /Shot/Head/Face" in p for p in problems)
     assert any("52 blendShapeWeights at time" in p and "for 11 blendShapes" in p for p in problems)
+
+
+def test_a_character_of_another_topology_is_driven_by_arkit_weights(tmp_path):
+    """The shipped model speaks on the default head; a 30-point character with ARKit targets takes
+    the 52 weights solved there, by name, and no points."""
+    shot = rigged_shot(tmp_path, n_vertices=30)
+    assert not [p for p in validate_stage(open_stage(shot)) if p.severity == "error"]
+    summary = process_stage(shot, sampler="ddim", steps=2)
+    stage = composed(shot, summary.output)
+    assert stage.GetPrimAtPath(FACE).GetAttribute("points").GetNumTimeSamples() == 0
+    anim = UsdSkel.Animation(stage.GetPrimAtPath("/Shot/Head/DiffaceAnimation"))
+    assert list(anim.GetBlendShapesAttr().Get()) == list(ARKIT_NAMES)
+    times, weights = anim_weights(stage)
+    assert weights.shape == (48, 52) and 0 <= weights.min() and weights.max() <= 1
+    assert np.ptp(weights[:, ARKIT_NAMES.index("jawOpen")]) > 0.05          # it speaks
+
+
+def test_retargeting_needs_a_model_on_the_default_head(tmp_path, tiny_model):
+    shot = rigged_shot(tmp_path, n_vertices=30)
+    before = digest_files(tmp_path)
+    with pytest.raises(RigError, match="/Shot/Head/Face: has 30 points, not the 40 of the face model"):
+        run(shot, tiny_model)
+    _author(shot, **{"difface:output": (Sdf.ValueTypeNames.Token, "both")})
+    before = digest_files(tmp_path)
+    with pytest.raises(RigError, match="output both also writes points"):
+        process_stage(shot, sampler="ddim", steps=2)                       # shipped model: fails before sampling
+    assert digest_files(tmp_path) == before

@@ -43,6 +43,14 @@ def read_output_mode(prim: Usd.Prim) -> str:
     return check_output_mode(value, str(prim.GetPath()))
 
 
+def weights_only(prim: Usd.Prim) -> bool:
+    """True when ``prim`` outputs blendshape weights only (its topology may then differ from the model's)."""
+    try:
+        return read_output_mode(prim) == BLENDSHAPES
+    except DifaceError:
+        return False            # reported by skel_problems
+
+
 def read_name_map(prim: Usd.Prim) -> NameMap | None:
     attr = prim.GetAttribute(names.NAME_MAP)
     if not attr or not attr.HasAuthoredValue() or not attr.Get().path:

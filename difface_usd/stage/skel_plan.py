@@ -1,9 +1,14 @@
 """Blendshape output of one target: read its rig and output mode, solve the weights of a result.
 
 ``plan_skel`` runs with the other reads, before any sampling, so a bad rig, name map or output
-mode fails the run before anything is written. The weights are solved on the rig's own targets
-(those an ARKit channel drives) around the mesh's rest pose, so re-posing the rig from them gives
-the closest points its shapes can make.
+mode fails the run before anything is written. Two cases:
+
+- the mesh has the model's topology (the rigged default head): the weights are solved on the
+  rig's own targets (those an ARKit channel drives) around the mesh's rest pose, so re-posing the
+  rig from them gives the closest points its shapes can make;
+- any other character with ARKit-named (or name-mapped) targets is *retargeted*: synthesis runs
+  on the model's own template (the default head), the 52 ARKit weights are solved there, and each
+  drives the character's target of that channel. No points are written for it.
 """
 from __future__ import annotations
 
@@ -13,11 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Usd, UsdSkel, Vt
 
+from difface_usd.assets import default_head
 from difface_usd.blendshapes.names import Matching
 from difface_usd.blendshapes.solver import WeightSolver
 from difface_usd.errors import StageError
 from difface_usd.stage.skel import BLENDSHAPES, BOTH, POINTS, Rig, RigError, read_output_mode, read_rig, rig_matching
 from difface_usd.stage.skel_writer import SkelResult, animation_path
+from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
 
 @dataclass
@@ -28,6 +35,24 @@ class SkelPlan:
     basis: np.ndarray               # [K, V, 3] offsets of the driven targets
     rest: np.ndarray                # [V, 3] the mesh's rest points
     rest_pose: tuple                # the skeleton's rest (translations, rotations, scales)
+    retarget: bool = False          # set once the model is known (needs_retarget)
+
+    def needs_retarget(self, face_model) -> bool:
+        """False when the mesh matches ``face_model``'s template; True for another character, which
+        is driven through the default head's ARKit targets (the model must speak on the default head)."""
+        if face_model is None:
+            return False
+        template = np.asarray(face_model.template, np.float32)
+        if template.shape == self.rest.shape and neighbour_stretch(template, self.rest) <= MAX_STRETCH:
+            return False
+        head = default_head()
+        if template.shape != head.points.shape or neighbour_stretch(head.points, template) > MAX_STRETCH:
+            raise RigError(f"{self.rig.mesh}: has {len(self.rest)} points, not the {len(template)} of the face model "
+                           f"{face_model.path}, whose template is not the default head: no ARKit targets to solve on")
+        if self.mode == BOTH:
+            raise RigError(f"{self.rig.mesh}: difface:output both also writes points, which needs the model's "
+                           f"{len(template)}-point topology; use blendShapes for this character")
+        return True
 
     @property
     def replaces_points(self) -> bool:
@@ -36,7 +61,7 @@ class SkelPlan:
 
     def fingerprint(self) -> dict:
         digest = hashlib.sha256(np.ascontiguousarray(self.basis).tobytes()).hexdigest()
-        return {"mode": self.mode, "skeleton": self.rig.skeleton, "targets": list(self.matching.driven_targets),
+        return {"mode": self.mode, "retarget": self.retarget, "skeleton": self.rig.skeleton, "targets": list(self.matching.driven_targets),
                 "channels": [self.matching.channel_of[t] for t in self.matching.driven_targets], "basis": digest}
 
     def written_properties(self) -> list[str]:
@@ -44,7 +69,12 @@ class SkelPlan:
 
     def result(self, points: np.ndarray, host: str) -> SkelResult:
         """The weights of ``points`` [S, N, V, 3] for this rig, as the writer takes them."""
-        weights = WeightSolver(self.basis, self.rest).solve(points)
+        if self.retarget:        # points are on the default head: solve there, one column per driven channel
+            head = default_head()
+            basis = head.basis()[self.matching.channel_indices()]
+            weights = WeightSolver(basis, head.points).solve(points)
+        else:
+            weights = WeightSolver(self.basis, self.rest).solve(points)
         translations, rotations, scales = self.rest_pose
         return SkelResult(mesh=self.rig.mesh, skeleton=self.rig.skeleton, animation=animation_path(host),
                           shape_names=self.matching.driven_targets, joints=Vt.TokenArray(list(self.rig.joints)),

@@ -15,7 +15,7 @@ from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import shadowing_opinions
 from difface_usd.stage.models import face_config
 from difface_usd.stage.request import Target, api_prims, read_target, target_prims
-from difface_usd.stage.skel import skel_problems
+from difface_usd.stage.skel import skel_problems, weights_only
 
 
 @dataclass(frozen=True)
@@ -53,8 +53,9 @@ def usd_problems(stage: Usd.Stage) -> list[Problem]:
     return problems
 
 
-def _topology(target: Target, model: str | None) -> list[Problem]:
-    if target.face is None:
+def _topology(target: Target, model: str | None, retargetable: bool = False) -> list[Problem]:
+    """``retargetable``: output blendShapes, so another topology is driven through ARKit weights."""
+    if target.face is None or retargetable:
         return []
     try:
         config = face_config(target.settings.model or model)
@@ -86,7 +87,7 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
         except DifaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Target"))
             continue
-        problems += _topology(target, model)
+        problems += _topology(target, model, face is not None and weights_only(face))
         try:
             read_edits([p for p in (face, head) if p is not None], target.shot,
                        len(target.face.rest) if target.face else None, set())
