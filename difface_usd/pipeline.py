@@ -23,6 +23,7 @@ from difface_usd.stage.layers import attach_sublayer, check_attachable, read_pro
 from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
+from difface_usd.stage.skel import posed_points
 from difface_usd.stage.skel_plan import SkelPlan, plan_skel
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.writer import TargetResult, write_result_layer
@@ -74,10 +75,14 @@ def plan_edits(stage, targets: list[Target], output: str) -> list[Plan]:
     for target in targets:
         edits = read_edits(target_prim_objects(stage, target), target.shot, n_vertices(target), applied)
         plan = Plan(target, edits)
-        plan.skel = plan_skel(stage, target.face.path, target.face.rest) if target.face is not None else None
+        plan.skel = plan_skel(stage, target.face.path, target.face.rest, target.shot.times) \
+            if target.face is not None else None
         if edits and target.face is not None:
-            plan.face = plan_part(edits, "face", target.shot,
-                                  current_points(stage.GetPrimAtPath(target.face.path), target.shot))
+            mesh = stage.GetPrimAtPath(target.face.path)
+            current = current_points(mesh, target.shot)
+            if current is None:          # a blendShapes result: what the weights pose is what edits keep
+                current = posed_points(mesh, target.shot.times)
+            plan.face = plan_part(edits, "face", target.shot, current)
         if edits and target.head is not None:
             plan.head = plan_part(edits, "head", target.shot,
                                   current_orient(stage.GetPrimAtPath(target.head.path), target.shot))
@@ -181,7 +186,7 @@ def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, 
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
         result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
     if plan.skel is not None:
-        result.skel = plan.skel.result(result.points, str(result.host))
+        result.skel = plan.skel.result(result.points, str(result.host), plan.face)
         if plan.skel.replaces_points:
             result.points = None       # a point cache would hide the blendshape animation in DCCs
     return result, synthesis.provenance

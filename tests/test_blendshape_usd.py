@@ -294,3 +294,36 @@ def test_retargeting_needs_a_model_on_the_default_head(tmp_path, tiny_model):
     with pytest.raises(RigError, match="output both also writes points"):
         process_stage(shot, sampler="ddim", steps=2)                       # shipped model: fails before sampling
     assert digest_files(tmp_path) == before
+
+
+def test_keyframe_edit_on_a_blendshapes_result(tmp_path, tiny_model):
+    """Edits keep what the weights pose outside their ranges, and meet the keyframe in points; in
+    weights the keyframe is as exact as its pose lies in the targets' span (here: a rig pose)."""
+    from difface_usd.stage.skel import posed_points
+
+    shot = rigged_shot(tmp_path)
+    run(shot, tiny_model, attach=True)
+    _, before = anim_weights(open_stage(shot))
+    truth = np.zeros(52, np.float32)
+    truth[[ARKIT_NAMES.index("jawOpen"), ARKIT_NAMES.index("mouthPucker")]] = [0.8, 0.3]
+    key = tiny_transfer(HEAD.pose(truth)).astype(np.float32)
+    layer = Sdf.Layer.CreateNew(str(tmp_path / "fix.usda"))
+    layer.timeCodesPerSecond = layer.framesPerSecond = 24.0
+    face = Sdf.CreatePrimInLayer(layer, FACE)
+    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceEditAPI:fix"]))
+    keys = Sdf.AttributeSpec(face, "difface:edit:fix:points", Sdf.ValueTypeNames.Point3fArray)
+    layer.SetTimeSample(keys.path, 20, Vt.Vec3fArray.FromNumpy(key))
+    Sdf.AttributeSpec(face, "difface:edit:fix:ranges", Sdf.ValueTypeNames.Float2Array,
+                      Sdf.VariabilityUniform).default = Vt.Vec2fArray([(15, 25)])
+    layer.Save()
+    root = Sdf.Layer.FindOrOpen(str(shot))
+    root.subLayerPaths.insert(0, "./fix.usda")
+    root.Save()
+    assert run(shot, tiny_model, attach=True).edits == [f"{FACE}:fix"]
+    stage = open_stage(shot)
+    times, after = anim_weights(stage)
+    np.testing.assert_allclose(after[19], truth, atol=1e-3)                 # frame 20: the keyframe's weights
+    np.testing.assert_allclose(posed_points(stage.GetPrimAtPath(FACE), [20.0])[0], key, atol=1e-5)
+    outside = (times < 15) | (times > 25)
+    np.testing.assert_array_equal(after[outside], before[outside])          # kept bit for bit
+    assert not np.allclose(after[~outside], before[~outside], atol=1e-3)

@@ -205,3 +205,33 @@ def skel_problems(stage: Usd.Stage) -> tuple[list[str], list[str]]:
             warnings.append(f"{prim.GetPath()}: blendshape target(s) {', '.join(matching.unmapped)} take no ARKit "
                             f"channel (not driven)")
     return errors, warnings
+
+
+
+def bound_weights(mesh: Usd.Prim, times) -> tuple[tuple[str, ...], np.ndarray] | None:
+    """(blendShapes, weights [N, K]) of the animation bound to ``mesh``'s skeleton at ``times``;
+    None without a sound rig or a bound, time-sampled animation."""
+    if rig_problems(mesh):
+        return None
+    anim = bound_animation(mesh.GetStage(), read_rig(mesh))
+    if anim is None or not anim.GetBlendShapeWeightsAttr().GetNumTimeSamples():
+        return None
+    shape_names = tuple(str(n) for n in anim.GetBlendShapesAttr().Get() or [])
+    attr = anim.GetBlendShapeWeightsAttr()
+    weights = np.stack([np.asarray(attr.Get(float(t)), np.float32) for t in times])
+    return (shape_names, weights) if weights.shape[1:] == (len(shape_names),) else None
+
+
+def posed_points(mesh: Usd.Prim, times) -> np.ndarray | None:
+    """``[N, V, 3]`` the mesh's rest points deformed by its bound animation's blendshape weights at
+    ``times`` (what a DCC shows for a blendShapes result); None without a rig or a bound animation."""
+    bound = bound_weights(mesh, times)
+    if bound is None:
+        return None
+    shape_names, weights = bound
+    rig = read_rig(mesh)
+    rest = np.asarray(mesh.GetAttribute("points").Get(Usd.TimeCode.Default()), np.float32)
+    keep = [k for k, n in enumerate(shape_names) if n in rig.targets]
+    offsets = rig.offsets(mesh.GetStage(), len(rest))[[rig.targets.index(shape_names[k]) for k in keep]]
+    flat = weights[:, keep] @ offsets.reshape(len(keep), -1)
+    return rest + flat.reshape(len(times), *rest.shape)

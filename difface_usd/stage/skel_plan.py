@@ -22,7 +22,9 @@ from difface_usd.assets import default_head
 from difface_usd.blendshapes.names import Matching
 from difface_usd.blendshapes.solver import WeightSolver
 from difface_usd.errors import StageError
-from difface_usd.stage.skel import BLENDSHAPES, BOTH, POINTS, Rig, RigError, read_output_mode, read_rig, rig_matching
+from difface_usd.stage.edits import PartPlan
+from difface_usd.stage.skel import (BLENDSHAPES, BOTH, POINTS, Rig, RigError, bound_weights, read_output_mode,
+                                     read_rig, rig_matching)
 from difface_usd.stage.skel_writer import SkelResult, animation_path
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
@@ -36,6 +38,7 @@ class SkelPlan:
     rest: np.ndarray                # [V, 3] the mesh's rest points
     rest_pose: tuple                # the skeleton's rest (translations, rotations, scales)
     retarget: bool = False          # set once the model is known (needs_retarget)
+    current: np.ndarray | None = None   # [N, K] the bound weights now, for frames an edit keeps
 
     def needs_retarget(self, face_model) -> bool:
         """False when the mesh matches ``face_model``'s template; True for another character, which
@@ -67,14 +70,18 @@ class SkelPlan:
     def written_properties(self) -> list[str]:
         return [f"{self.rig.skeleton}.skel:animationSource"] if self.mode != BOTH else []
 
-    def result(self, points: np.ndarray, host: str) -> SkelResult:
-        """The weights of ``points`` [S, N, V, 3] for this rig, as the writer takes them."""
+    def result(self, points: np.ndarray, host: str, part: PartPlan | None = None) -> SkelResult:
+        """The weights of ``points`` [S, N, V, 3] for this rig, as the writer takes them. Frames
+        an edit keeps (``part``) keep their current weights bit for bit instead of a re-solve."""
         if self.retarget:        # points are on the default head: solve there, one column per driven channel
             head = default_head()
             basis = head.basis()[self.matching.channel_indices()]
             weights = WeightSolver(basis, head.points).solve(points)
         else:
             weights = WeightSolver(self.basis, self.rest).solve(points)
+        if part is not None and part.current is not None and self.current is not None:
+            keep = ~part.regenerate
+            weights[:, keep] = self.current[keep]
         translations, rotations, scales = self.rest_pose
         return SkelResult(mesh=self.rig.mesh, skeleton=self.rig.skeleton, animation=animation_path(host),
                           shape_names=self.matching.driven_targets, joints=Vt.TokenArray(list(self.rig.joints)),
@@ -99,8 +106,8 @@ def _check_no_point_cache(mesh: Usd.Prim) -> None:
                          "would hide the blendshape animation; detach that result, or set difface:output to both")
 
 
-def plan_skel(stage: Usd.Stage, mesh_path: str, rest: np.ndarray) -> SkelPlan | None:
-    """The blendshape plan of a DiffaceFaceAPI mesh, None when it outputs points only."""
+def plan_skel(stage: Usd.Stage, mesh_path: str, rest: np.ndarray, times: np.ndarray) -> SkelPlan | None:
+    """The blendshape plan of a DiffaceFaceAPI mesh on the shot ``times``, None when it outputs points only."""
     mesh = stage.GetPrimAtPath(mesh_path)
     mode = read_output_mode(mesh)
     if mode == POINTS:
@@ -111,5 +118,7 @@ def plan_skel(stage: Usd.Stage, mesh_path: str, rest: np.ndarray) -> SkelPlan | 
         _check_no_point_cache(mesh)
     offsets = rig.offsets(stage, len(rest))
     driven = [rig.targets.index(t) for t in matching.driven_targets]
+    bound = bound_weights(mesh, times)
+    current = bound[1] if bound is not None and bound[0] == matching.driven_targets else None
     return SkelPlan(mode=mode, rig=rig, matching=matching, basis=offsets[driven], rest=np.asarray(rest, np.float32),
-                    rest_pose=_rest_pose(stage, rig))
+                    rest_pose=_rest_pose(stage, rig), current=current)
