@@ -8,8 +8,9 @@ ARKit target under the mesh (sparse offsets), and ``SkelBindingAPI`` on the mesh
 its ``SkelAnimation`` to the skeleton. This is the layout Blender 4.5 imports as shape keys.
 
 The targets come from the default head. A mesh of another topology needs a ``transfer``: a
-function from default-head points ``[..., V_head, 3]`` to its own points ``[..., V, 3]`` (the
-character binding provides one); nothing else here depends on where the targets come from.
+function from default-head points ``[..., V_head, 3]`` to its own points ``[..., V, 3]``. Given
+none, ``bound_transfer`` asks the character binding for the mesh's (when the build has it);
+nothing else here depends on where the targets come from.
 """
 from __future__ import annotations
 
@@ -61,6 +62,17 @@ def arkit_targets(mesh: str, rest: np.ndarray, transfer: Transfer | None = None)
         raise RigError(f"{mesh}: has {len(rest)} points, not the default head's {len(head.points)} in its vertex "
                        "order; bind the character first, or give it its own ARKit-named blendshapes")
     return dict(head.blendshapes)
+
+
+def bound_transfer(mesh: Usd.Prim) -> Transfer | None:
+    """The character binding's transfer for ``mesh``, when this build has the binding and the mesh
+    carries one (``difface_usd.stage.binding.read_binding``, the character-binding issue); else None."""
+    try:
+        from difface_usd.stage.binding import read_binding
+    except ImportError:
+        return None
+    binding = read_binding(mesh)
+    return binding.transfer if binding is not None else None
 
 
 def _face_mesh(stage: Usd.Stage, asset: Path) -> Usd.Prim:
@@ -138,7 +150,7 @@ def write_rig_layer(asset: str | os.PathLike, out: str | os.PathLike | None = No
     UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.GetStageMetersPerUnit(source))
     mesh = stage.GetPrimAtPath(mesh_path)
     rest = np.asarray(UsdGeom.Mesh(mesh).GetPointsAttr().Get(Usd.TimeCode.Default()), np.float32)
-    targets = arkit_targets(str(mesh_path), rest, transfer)
+    targets = arkit_targets(str(mesh_path), rest, transfer or bound_transfer(mesh))
     root = mesh_path.GetParentPath()
     stage.OverridePrim(root).SetTypeName("SkelRoot")
     skel = _author_skeleton(stage, root)
