@@ -327,3 +327,21 @@ def test_keyframe_edit_on_a_blendshapes_result(tmp_path, tiny_model):
     outside = (times < 15) | (times > 25)
     np.testing.assert_array_equal(after[outside], before[outside])          # kept bit for bit
     assert not np.allclose(after[~outside], before[~outside], atol=1e-3)
+
+
+def test_export_solves_a_points_result_on_the_unrigged_default_head(tmp_path):
+    from difface_usd.corpus.rig import speech_weights
+    from difface_usd.corpus.style import SpeakingStyle
+    from difface_usd.stage.timing import Shot
+    from difface_usd.stage.writer import TargetResult, write_result_layer
+
+    asset = write_head_asset(tmp_path / "head.usda", HEAD.points, HEAD.faces, HEAD.pivot)
+    shot = write_shot(tmp_path / "shot.usda", asset, audio=None, duration=1.0)
+    phones = [("sil", 0.0, 0.2), ("m", 0.2, 0.3), ("aa", 0.3, 0.6), ("p", 0.6, 0.7), ("sil", 0.7, 1.0)]
+    truth = np.clip(speech_weights(phones, 24, 24.0, SpeakingStyle(), np.random.default_rng(0)), 0, 1)
+    write_result_layer(tmp_path / "shot.difface.usdc",
+                       [TargetResult(Shot(1.0, 24, 24.0), face_path=FACE, points=HEAD.pose(truth)[None])],
+                       24.0, {"toolVersion": "test"})
+    result = export_curves(composed(shot, tmp_path / "shot.difface.usdc"))
+    assert result.source == "points" and result.curves.head_ypr is None
+    np.testing.assert_allclose(result.curves.weights, truth, atol=2e-3)
