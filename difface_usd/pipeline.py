@@ -306,6 +306,8 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
             result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
             results.append(result)
             engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
+            if result.skel is not None:
+                engine[driver]["blendShapes"] = result.skel.provenance
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),

@@ -106,6 +106,8 @@ def test_blendshapes_output_writes_weights_not_points(tmp_path, tiny_model):
     summary = run(shot, tiny_model)
     layer = Sdf.Layer.FindOrOpen(summary.output)
     assert layer.GetPropertyAtPath(FACE + ".points") is None
+    record = layer.customLayerData["difface"]["targets"][FACE]["blendShapes"]
+    assert record["output"] == "blendShapes" and record["targets"] == 52 and 0 < record["fitMeanMm"] < record["fitMaxMm"]
     stage = composed(shot, summary.output)
     mesh = stage.GetPrimAtPath(FACE)
     assert mesh.GetAttribute("points").GetNumTimeSamples() == 0

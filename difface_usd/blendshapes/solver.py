@@ -133,9 +133,16 @@ class WeightSolver:
         return lsq_linear(self._chol.T, target, bounds=(0.0, 1.0), method="bvls").x
 
 
-def fit_error(solver: WeightSolver, points: np.ndarray, weights: np.ndarray, vertices=None) -> FitError:
-    """Per-vertex distance between ``points`` and ``solver.pose(weights)`` over ``vertices`` (all by default)."""
-    posed = solver.pose(weights)
+def fit_error(solver: WeightSolver, points: np.ndarray, weights: np.ndarray, vertices=None,
+              chunk: int = 256) -> FitError:
+    """Per-vertex distance between ``points`` and ``solver.pose(weights)`` over ``vertices`` (all by
+    default), in chunks of frames so a long multi-take line needs little memory."""
     sel = slice(None) if vertices is None else np.asarray(vertices)
-    dist = np.linalg.norm(np.asarray(points, np.float64)[..., sel, :] - posed[..., sel, :], axis=-1) * MM
-    return FitError(float(dist.mean()), float(dist.max()))
+    flat_p = np.asarray(points).reshape(-1, *solver.rest.shape)
+    flat_w = np.asarray(weights).reshape(-1, solver.n_targets)
+    total, count, worst = 0.0, 0, 0.0
+    for start in range(0, len(flat_p), chunk):
+        posed = solver.pose(flat_w[start:start + chunk])[:, sel]
+        dist = np.linalg.norm(flat_p[start:start + chunk, sel].astype(np.float64) - posed, axis=-1) * MM
+        total, count, worst = total + float(dist.sum()), count + dist.size, max(worst, float(dist.max()))
+    return FitError(total / max(count, 1), worst)

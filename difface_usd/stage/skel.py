@@ -83,15 +83,15 @@ class Rig:
         return dense
 
 
-def _target_problems(stage: Usd.Stage, mesh: Usd.Prim, names_: list[str], paths: list) -> list[str]:
+def _target_problems(stage: Usd.Stage, mesh: Usd.Prim, shape_names: list[str], paths: list) -> list[str]:
     where = mesh.GetPath()
-    if len(names_) != len(paths):
-        return [f"{where}: skel:blendShapes has {len(names_)} names but skel:blendShapeTargets {len(paths)} targets"]
-    if len(set(names_)) != len(names_):
+    if len(shape_names) != len(paths):
+        return [f"{where}: skel:blendShapes has {len(shape_names)} names but skel:blendShapeTargets {len(paths)} targets"]
+    if len(set(shape_names)) != len(shape_names):
         return [f"{where}: skel:blendShapes repeats names"]
     n_points = len(mesh.GetAttribute("points").Get() or [])
     problems = []
-    for name, path in zip(names_, paths):
+    for name, path in zip(shape_names, paths):
         shape = UsdSkel.BlendShape(stage.GetPrimAtPath(path))
         if not shape:
             problems.append(f"{path}: blendshape target {name} of {where} is not a BlendShape prim")

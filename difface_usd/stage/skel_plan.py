@@ -20,7 +20,7 @@ from pxr import Usd, UsdSkel, Vt
 
 from difface_usd.assets import default_head
 from difface_usd.blendshapes.names import Matching
-from difface_usd.blendshapes.solver import WeightSolver
+from difface_usd.blendshapes.solver import WeightSolver, fit_error
 from difface_usd.errors import StageError
 from difface_usd.stage.edits import PartPlan
 from difface_usd.stage.skel import (BLENDSHAPES, BOTH, POINTS, Rig, RigError, bound_weights, read_output_mode,
@@ -75,10 +75,11 @@ class SkelPlan:
         an edit keeps (``part``) keep their current weights bit for bit instead of a re-solve."""
         if self.retarget:        # points are on the default head: solve there, one column per driven channel
             head = default_head()
-            basis = head.basis()[self.matching.channel_indices()]
-            weights = WeightSolver(basis, head.points).solve(points)
+            solver = WeightSolver(head.basis()[self.matching.channel_indices()], head.points)
         else:
-            weights = WeightSolver(self.basis, self.rest).solve(points)
+            solver = WeightSolver(self.basis, self.rest)
+        weights = solver.solve(points)
+        fit = fit_error(solver, points, weights, solver.region)
         if part is not None and part.current is not None and self.current is not None:
             keep = ~part.regenerate
             weights[:, keep] = self.current[keep]
@@ -86,7 +87,10 @@ class SkelPlan:
         return SkelResult(mesh=self.rig.mesh, skeleton=self.rig.skeleton, animation=animation_path(host),
                           shape_names=self.matching.driven_targets, joints=Vt.TokenArray(list(self.rig.joints)),
                           translations=translations, rotations=rotations, scales=scales, weights=weights,
-                          bind=self.mode != BOTH)
+                          bind=self.mode != BOTH,
+                          provenance={"output": self.mode, "retarget": self.retarget, "targets": len(solver.basis),
+                                      "ridge": solver.config.ridge, "sparsity": solver.config.sparsity,
+                                      "fitMeanMm": fit.mean_mm, "fitMaxMm": fit.max_mm})
 
 
 def _rest_pose(stage: Usd.Stage, rig: Rig) -> tuple:

@@ -30,6 +30,7 @@ class SkelResult:
     scales: Vt.Vec3hArray
     weights: np.ndarray             # [S, N, K] float32 in [0, 1]
     bind: bool                      # False for output "both": the points already deform the mesh
+    provenance: dict | None = None  # output mode, solver priors, fit of the re-posed points (mm)
 
 
 def _uniform(spec: Sdf.PrimSpec, name: str, type_name, value) -> None:
