@@ -52,6 +52,16 @@ def layer_sizes(points, weights, head, tcps: float, folder: Path) -> tuple[int, 
     return sizes[0], sizes[1]
 
 
+def timed(step) -> tuple[float, float]:
+    """Median (wall, CPU) seconds of three runs of ``step()``."""
+    runs = []
+    for _ in range(3):
+        clock, cpu = time.perf_counter(), time.process_time()
+        step()
+        runs.append((time.perf_counter() - clock, time.process_time() - cpu))
+    return float(np.median([r[0] for r in runs])), float(np.median([r[1] for r in runs]))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seconds", type=float, default=60.0)
@@ -66,35 +76,41 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     import difface_usd
     from difface_usd.assets import default_head
-    from difface_usd.blendshapes import WeightSolver
+    from difface_usd.blendshapes import WeightSolver, fit_error
     from difface_usd.stage.constraints import face_on_stage
     from difface_usd.stage.timing import Shot
 
     print(f"cores {len(os.sched_getaffinity(0))}, threads {args.threads}, load average {os.getloadavg()[0]:.2f} "
           "(the machine may be shared)")
     audio = long_line(args.seconds)
-    clock = time.perf_counter()
+    clock, cpu = time.perf_counter(), time.process_time()
     out = difface_usd.synthesize(audio, sampler=args.sampler, steps=args.steps)
-    synth_s = time.perf_counter() - clock
+    synth_s, synth_cpu = time.perf_counter() - clock, time.process_time() - cpu
     parts = out.provenance["parts"]["face"]
     print(f"synthesize {args.seconds:g} s line ({out.face.shape[1]} model frames, {parts['sampler']}-{parts['steps']}): "
-          f"{synth_s:.2f} s")
+          f"{synth_s:.2f} s wall, {synth_cpu:.2f} s CPU")
 
     head = default_head()
     clock = time.perf_counter()
     solver = WeightSolver(head.basis(), head.points)
     setup_s = time.perf_counter() - clock
     stage_points = face_on_stage(out.face, out.fps, Shot(1.0, int(round(args.seconds * args.tcps)), args.tcps))[0]
-    runs = []
-    for _ in range(3):
-        clock = time.perf_counter()
-        weights = solver.solve(stage_points)
-        runs.append(time.perf_counter() - clock)
-    solve_s = float(np.median(runs))
-    per_frame_ms = solve_s / len(stage_points) * 1000
+    n = len(stage_points)
     print(f"solver setup (52x52 normal matrix over {len(solver.region)} vertices): {setup_s * 1000:.1f} ms")
-    print(f"solve {len(stage_points)} stage frames: {solve_s:.3f} s median of 3 = {per_frame_ms:.3f} ms/frame, "
-          f"{(solve_s + setup_s) / synth_s * 100:.2f} % of synthesis time")
+    total_wall = total_cpu = 0.0
+    # what the pipeline does per take: solve, then the fit it records in the provenance
+    for label, step in (("solve", lambda: solver.solve(stage_points)),
+                        ("fit", lambda: fit_error(solver, stage_points, weights, solver.region))):
+        wall, cpu = timed(step)
+        total_wall, total_cpu = total_wall + wall, total_cpu + cpu
+        print(f"{label} {n} stage frames (median of 3): {wall:.3f} s wall = {wall / n * 1000:.3f} ms/frame, "
+              f"{cpu:.3f} s CPU = {cpu / n * 1000:.3f} ms/frame")
+        if label == "solve":
+            weights = solver.solve(stage_points)
+    fit = fit_error(solver, stage_points, weights, solver.region)
+    print(f"fit: {fit.mean_mm:.4f} mm mean, {fit.max_mm:.3f} mm max over the face")
+    print(f"share of synthesis (setup + solve + fit): {(setup_s + total_wall) / synth_s * 100:.2f} % of wall time, "
+          f"{total_cpu / synth_cpu * 100:.2f} % of CPU time")
     with tempfile.TemporaryDirectory(prefix="bench_bs_") as tmp:
         points_bytes, weights_bytes = layer_sizes(stage_points, weights, head, args.tcps, Path(tmp))
     print(f"result layer at {args.tcps:g} tcps: points {points_bytes / 2**20:.2f} MiB, weights "

@@ -143,6 +143,7 @@ def fit_error(solver: WeightSolver, points: np.ndarray, weights: np.ndarray, ver
     total, count, worst = 0.0, 0, 0.0
     for start in range(0, len(flat_p), chunk):
         posed = solver.pose(flat_w[start:start + chunk])[:, sel]
-        dist = np.linalg.norm(flat_p[start:start + chunk, sel].astype(np.float64) - posed, axis=-1) * MM
-        total, count, worst = total + float(dist.sum()), count + dist.size, max(worst, float(dist.max()))
+        # float32 is plenty: positions near 1 m carry ~1e-4 mm of rounding
+        dist = np.linalg.norm(flat_p[start:start + chunk, sel].astype(np.float32) - posed, axis=-1) * MM
+        total, count, worst = total + float(dist.sum(dtype=np.float64)), count + dist.size, max(worst, float(dist.max()))
     return FitError(total / max(count, 1), worst)
