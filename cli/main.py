@@ -33,26 +33,12 @@ class LazyGroup(click.Group):
         if name not in COMMANDS:
             return None
         module_name, _ = COMMANDS[name]
-        try:
-            module = importlib.import_module(f"difface_cli.commands.{module_name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"difface_cli.commands.{module_name}":
-                return _not_yet(name)
-            raise
-        return module.command
+        return importlib.import_module(f"difface_cli.commands.{module_name}").command
 
     def format_commands(self, ctx, formatter):
         rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
-
-
-def _not_yet(name: str) -> click.Command:
-    @click.command(name=name, help=COMMANDS[name][1])
-    def missing():
-        raise click.ClickException(f"'difface {name}' is not available in this build yet")
-
-    return missing
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

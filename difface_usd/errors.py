@@ -2,35 +2,38 @@
 from __future__ import annotations
 
 
-class DifaceError(Exception):
+class DiffaceError(Exception):
     """Base class: a problem the user can fix. Message must name the file or prim."""
 
     exit_code = 2
 
 
-class AudioError(DifaceError):
+DifaceError = DiffaceError   # the first spelling (one "f"); kept so older imports still work
+
+
+class AudioError(DiffaceError):
     """Audio missing, undecodable, silent or too short."""
 
 
-class StageError(DifaceError):
+class StageError(DiffaceError):
     """Stage fails to open, a prim is missing or carries an API on the wrong type."""
 
 
-class TopologyError(DifaceError):
+class TopologyError(DiffaceError):
     """Mesh topology or vertex count does not match the model."""
 
 
-class EditError(DifaceError):
+class EditError(DiffaceError):
     """Keyframes outside the shot, malformed edit ranges."""
 
 
-class ModelError(DifaceError):
+class ModelError(DiffaceError):
     """Checkpoint missing, unreadable or incompatible."""
 
 
-class OutputError(DifaceError):
+class OutputError(DiffaceError):
     """Output path unwritable or would overwrite a published layer."""
 
 
-class DatasetError(DifaceError):
+class DatasetError(DiffaceError):
     """Dataset folder, clip or pickle missing, malformed or unsafe."""

@@ -48,7 +48,3 @@ def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict]:
         channels = {name: ch.pixels.copy() for name, ch in exr.channels().items()}
     return channels, header
 
-
-def display_rgb(channels: dict[str, np.ndarray]) -> np.ndarray:
-    """Linear RGB [H, W, 3] float32 of a frame read back with `read_exr`."""
-    return np.dstack([channels[c].astype(np.float32) for c in "RGB"])

@@ -13,6 +13,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import soundfile
@@ -67,6 +68,17 @@ class _Job:
     camera_path: str | None            # a USD camera is re-read at every frame (it may be animated)
     backend: str
     metadata: tuple                    # ((key, value), ...) shared by every frame
+
+
+class WrittenFrame(NamedTuple):
+    """One frame a worker wrote."""
+    variant: str
+    frame: int
+    exr: str
+    proxy: str
+    renderer: str                      # what drew it (RenderReport.renderer)
+    began: float                       # wall clock (comparable across workers) when it started
+    ended: float                       # ... and when both its files were written
 
 
 def parse_frames(frames, shot: Shot) -> list[int]:
@@ -136,9 +148,8 @@ def _make_renderer(backend: str, width: int, height: int):
 _WORKER_STATE: dict = {}  # per process: opened shots by selection, and the one renderer
 
 
-def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]:
-    """Render a chunk of frames; returns (variant, frame, exr path, proxy path, renderer, wall-clock
-    start, end) per frame."""
+def _render_job(job: _Job) -> list[WrittenFrame]:
+    """Render a chunk of frames."""
     shots = _WORKER_STATE.setdefault("shots", {})
     key = (job.stage_path, job.selection)
     if key not in shots:
@@ -165,7 +176,8 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]
         label = f"{job.variant}  {frame:04d}" if job.variant else f"{frame:04d}"
         proxy = frame_path(out_dir, job.name, frame, "jpg")
         write_image(proxy, display_image(image.rgba[..., :3], label))
-        written.append((job.variant, frame, str(exr), str(proxy), renderer.describe(), began, time.time()))
+        written.append(WrittenFrame(variant=job.variant, frame=frame, exr=str(exr), proxy=str(proxy),
+                                    renderer=renderer.describe(), began=began, ended=time.time()))
     return written
 
 
@@ -185,7 +197,7 @@ def _worker_count(workers: int | None, n_frames: int, n_jobs: int) -> int:
     return max(1, min(workers, n_jobs))
 
 
-def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
+def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[WrittenFrame]:
     total = sum(len(j.frames) for j in jobs)
     done, results = 0, []
     if workers == 1:
@@ -214,7 +226,7 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
     return results
 
 
-def _plan_jobs(shots: dict, selections, frame_list, stage_path, out: Path, size, view: ViewCamera,
+def _plan_jobs(shots: dict, selections, frame_list, *, stage_path, out: Path, size, view: ViewCamera,
                camera_path: str | None, backend: str) -> list[_Job]:
     """Chunks of contiguous frames for every variant, with the metadata each frame carries."""
     stem = Path(stage_path).stem
@@ -226,8 +238,9 @@ def _plan_jobs(shots: dict, selections, frame_list, stage_path, out: Path, size,
                     ("framesPerSecond", float(shot.stage.GetFramesPerSecond())))
         name = f"{stem}_{label}" if label else stem
         for i in range(0, len(frame_list), CHUNK):
-            jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
-                             size, view, camera_path or None, backend, metadata))
+            jobs.append(_Job(stage_path=str(stage_path), selection=selection, variant=label, name=name,
+                             frames=tuple(frame_list[i:i + CHUNK]), out_dir=str(out), resolution=size,
+                             camera=view, camera_path=camera_path or None, backend=backend, metadata=metadata))
     return jobs
 
 
@@ -297,26 +310,28 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
 
     sound = shot.dialogue(frame_list) if movie else None   # before any frame: a bad clip fails early
     out = _output_folder(out_dir)
-    jobs = _plan_jobs(shots, selections, frame_list, stage_path, out, (width, height), view, camera, used)
+    jobs = _plan_jobs(shots, selections, frame_list, stage_path=stage_path, out=out, size=(width, height),
+                      view=view, camera_path=camera, backend=used)
     results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
     # Throughput from the first frame started to the last one written (worker start-up excluded).
-    render_seconds = max(r[6] for r in results) - min(r[5] for r in results)
+    render_seconds = max(r.ended for r in results) - min(r.began for r in results)
     names = {job.variant: job.name for job in jobs}
-    done: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
-    for label, frame, exr, proxy, *_ in results:
-        done[label][frame] = (exr, proxy)
+    done: dict[str, dict[int, WrittenFrame]] = {label: {} for _, label in selections}
+    for written in results:
+        done[written.variant][written.frame] = written
 
-    report = RenderReport(str(Path(stage_path).resolve()), used, results[0][4], fallback, frame_list,
-                          (width, height), view.name, [label for _, label in selections])
+    report = RenderReport(stage=str(Path(stage_path).resolve()), backend=used, renderer=results[0].renderer,
+                          fallback_reason=fallback, frames=frame_list, resolution=(width, height),
+                          camera=view.name, variants=[label for _, label in selections])
     for label, frames_done in done.items():
-        report.exrs += [frames_done[f][0] for f in frame_list]
-        report.proxies += [frames_done[f][1] for f in frame_list]
+        report.exrs += [frames_done[f].exr for f in frame_list]
+        report.proxies += [frames_done[f].proxy for f in frame_list]
         sheet_path = out / f"{names[label]}_contact.png"
         picked = pick_evenly(frame_list, CONTACT_FRAMES)
-        write_image(sheet_path, contact_sheet([_read_rgb8(frames_done[f][1]) for f in picked]))
+        write_image(sheet_path, contact_sheet([_read_rgb8(frames_done[f].proxy) for f in picked]))
         report.contact_sheets.append(str(sheet_path))
     if movie:
-        proxies = {names[label]: [frames_done[f][1] for f in frame_list] for label, frames_done in done.items()}
+        proxies = {names[label]: [frames_done[f].proxy for f in frame_list] for label, frames_done in done.items()}
         report.movies = _write_movies(proxies, out, Path(stage_path).stem, sound, shot.time_codes_per_second)
     report.seconds = time.perf_counter() - started
     report.fps = len(results) / render_seconds if render_seconds > 0 else 0.0

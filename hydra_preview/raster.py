@@ -8,6 +8,7 @@ interpolation; no anti-aliasing (VTK is run without it too, so the two match).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -61,50 +62,10 @@ class RasterRenderer:
         normals_world = vertex_normals(points, triangles)
         view = camera.to_view(points.astype(np.float64))
         xy, depth = camera.to_pixels(view, w, h)
-
-        # Keep triangles fully in front of the near plane (no clipping: a preview camera does
-        # not cut through the face) and facing either way (two-sided, like VTK).
-        tri_depth = depth[triangles]
-        keep = np.all(tri_depth > camera.near, axis=1) & np.all(tri_depth < camera.far, axis=1)
-        tris = triangles[keep]
-        if len(tris) == 0:
+        covered = _coverage(triangles, xy, depth, camera=camera, size=(w, h))
+        if covered is None:
             return frame
-        v0, v1, v2 = (xy[tris[:, k]] for k in range(3))
-        area = (v1[:, 0] - v0[:, 0]) * (v2[:, 1] - v0[:, 1]) - (v1[:, 1] - v0[:, 1]) * (v2[:, 0] - v0[:, 0])
-        corners = np.stack([v0, v1, v2], axis=1)
-        x_lo = np.clip(np.ceil(corners[..., 0].min(1) - 0.5), 0, w).astype(np.int64)
-        x_hi = np.clip(np.floor(corners[..., 0].max(1) - 0.5), -1, w - 1).astype(np.int64)
-        y_lo = np.clip(np.ceil(corners[..., 1].min(1) - 0.5), 0, h).astype(np.int64)
-        y_hi = np.clip(np.floor(corners[..., 1].max(1) - 0.5), -1, h - 1).astype(np.int64)
-        bw, bh = x_hi - x_lo + 1, y_hi - y_lo + 1
-        live = (bw > 0) & (bh > 0) & (np.abs(area) > 1e-12)
-        tris, v0, v1, v2, area = tris[live], v0[live], v1[live], v2[live], area[live]
-        x_lo, y_lo, bw, bh = x_lo[live], y_lo[live], bw[live], bh[live]
-        if len(tris) == 0:
-            return frame
-
-        # Barycentrics are affine in the pixel position: b_k = a_k x + b_k y + c_k per triangle,
-        # so each candidate costs three gathers per coordinate instead of re-deriving edges.
-        inv_area = 1.0 / area
-        coef = []
-        for p, q in ((v1, v2), (v2, v0)):  # b0 from edge v1->v2, b1 from edge v2->v0
-            a_x = -(q[:, 1] - p[:, 1]) * inv_area
-            a_y = (q[:, 0] - p[:, 0]) * inv_area
-            coef.append((a_x, a_y, -(a_x * p[:, 0] + a_y * p[:, 1])))
-
-        # Candidate (triangle, pixel) pairs.
-        count = bw * bh
-        tri_id = np.repeat(np.arange(len(tris), dtype=np.int32), count)
-        local = np.arange(count.sum(), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
-        row, col = np.divmod(local, bw[tri_id])
-        px = x_lo[tri_id] + col
-        py = y_lo[tri_id] + row
-        cx, cy = px + 0.5, py + 0.5
-        b0 = coef[0][0][tri_id] * cx + coef[0][1][tri_id] * cy + coef[0][2][tri_id]
-        b1 = coef[1][0][tri_id] * cx + coef[1][1][tri_id] * cy + coef[1][2][tri_id]
-        b2 = 1.0 - b0 - b1
-        inside = np.nonzero((b0 >= 0) & (b1 >= 0) & (b2 >= 0))[0]
-        tri_id, px, py, b0, b1, b2 = (a[inside] for a in (tri_id, px, py, b0, b1, b2))
+        tris, area, tri_id, px, py, b0, b1, b2 = covered
 
         # Perspective-correct weights: interpolate 1/z in screen space.
         inv_z = 1.0 / depth[tris]                                          # [T, 3]
@@ -148,3 +109,66 @@ class RasterRenderer:
 
     def close(self) -> None:
         pass
+
+
+class Coverage(NamedTuple):
+    """The (triangle, pixel) pairs whose pixel centre lies inside a drawn triangle."""
+
+    tris: np.ndarray     # [T, 3] the triangles kept
+    area: np.ndarray     # [T] their signed screen area (> 0: clockwise on screen, back-facing)
+    tri_id: np.ndarray   # per pair: index into tris
+    px: np.ndarray       # per pair: pixel column
+    py: np.ndarray       # per pair: pixel row
+    b0: np.ndarray       # per pair: screen-space barycentrics
+    b1: np.ndarray
+    b2: np.ndarray
+
+
+def _coverage(triangles: np.ndarray, xy: np.ndarray, depth: np.ndarray, *, camera: ViewCamera,
+              size: tuple[int, int]) -> Coverage | None:
+    """Every covered (triangle, pixel) pair, or None when no triangle covers a pixel centre."""
+    w, h = size
+    # Keep triangles fully in front of the near plane (no clipping: a preview camera does
+    # not cut through the face) and facing either way (two-sided, like VTK).
+    tri_depth = depth[triangles]
+    keep = np.all(tri_depth > camera.near, axis=1) & np.all(tri_depth < camera.far, axis=1)
+    tris = triangles[keep]
+    if len(tris) == 0:
+        return None
+    v0, v1, v2 = (xy[tris[:, k]] for k in range(3))
+    area = (v1[:, 0] - v0[:, 0]) * (v2[:, 1] - v0[:, 1]) - (v1[:, 1] - v0[:, 1]) * (v2[:, 0] - v0[:, 0])
+    corners = np.stack([v0, v1, v2], axis=1)
+    x_lo = np.clip(np.ceil(corners[..., 0].min(1) - 0.5), 0, w).astype(np.int64)
+    x_hi = np.clip(np.floor(corners[..., 0].max(1) - 0.5), -1, w - 1).astype(np.int64)
+    y_lo = np.clip(np.ceil(corners[..., 1].min(1) - 0.5), 0, h).astype(np.int64)
+    y_hi = np.clip(np.floor(corners[..., 1].max(1) - 0.5), -1, h - 1).astype(np.int64)
+    bw, bh = x_hi - x_lo + 1, y_hi - y_lo + 1
+    live = (bw > 0) & (bh > 0) & (np.abs(area) > 1e-12)
+    tris, v0, v1, v2, area = tris[live], v0[live], v1[live], v2[live], area[live]
+    x_lo, y_lo, bw, bh = x_lo[live], y_lo[live], bw[live], bh[live]
+    if len(tris) == 0:
+        return None
+
+    # Barycentrics are affine in the pixel position: b_k = a_k x + b_k y + c_k per triangle,
+    # so each candidate costs three gathers per coordinate instead of re-deriving edges.
+    inv_area = 1.0 / area
+    coef = []
+    for p, q in ((v1, v2), (v2, v0)):  # b0 from edge v1->v2, b1 from edge v2->v0
+        a_x = -(q[:, 1] - p[:, 1]) * inv_area
+        a_y = (q[:, 0] - p[:, 0]) * inv_area
+        coef.append((a_x, a_y, -(a_x * p[:, 0] + a_y * p[:, 1])))
+
+    # Candidate (triangle, pixel) pairs.
+    count = bw * bh
+    tri_id = np.repeat(np.arange(len(tris), dtype=np.int32), count)
+    local = np.arange(count.sum(), dtype=np.int64) - np.repeat(np.cumsum(count) - count, count)
+    row, col = np.divmod(local, bw[tri_id])
+    px = x_lo[tri_id] + col
+    py = y_lo[tri_id] + row
+    cx, cy = px + 0.5, py + 0.5
+    b0 = coef[0][0][tri_id] * cx + coef[0][1][tri_id] * cy + coef[0][2][tri_id]
+    b1 = coef[1][0][tri_id] * cx + coef[1][1][tri_id] * cy + coef[1][2][tri_id]
+    b2 = 1.0 - b0 - b1
+    inside = np.nonzero((b0 >= 0) & (b1 >= 0) & (b2 >= 0))[0]
+    tri_id, px, py, b0, b1, b2 = (a[inside] for a in (tri_id, px, py, b0, b1, b2))
+    return Coverage(tris=tris, area=area, tri_id=tri_id, px=px, py=py, b0=b0, b1=b1, b2=b2)

@@ -100,10 +100,10 @@ def encode_movie(path: Path, frames, fps: float, size: tuple[int, int], audio_wa
     path = Path(path)
     width, height = size
     with replacing(path) as tmp:
-        _run_ffmpeg(path, tmp, frames, fps, size, audio_wav)
+        _run_ffmpeg(path, tmp, frames, fps=fps, size=size, audio_wav=audio_wav)
 
 
-def _run_ffmpeg(path: Path, tmp: Path, frames, fps: float, size: tuple[int, int], audio_wav: Path | None) -> None:
+def _run_ffmpeg(path: Path, tmp: Path, frames, *, fps: float, size: tuple[int, int], audio_wav: Path | None) -> None:
     width, height = size
     cmd = [ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y",
            "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:.6g}", "-i", "-"]

@@ -7,7 +7,6 @@ A model that listens can predict the mouth; one that does not, cannot.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from difface_usd.datasets.base import Clip
 
@@ -80,13 +79,9 @@ def trained_models() -> str:
     """Folder with face.* and head.* trained briefly (once per test process) on the fabricated set."""
     import tempfile
 
-    import torch
-
     from difface_usd.engine.training import TrainConfig, train
 
     if "dir" not in _TRAINED:
-        previous = torch.get_num_threads()
-        torch.set_num_threads(1)   # may run from a module-scoped fixture, before `one_thread`
         out = tempfile.mkdtemp(prefix="difface-engine-models-")
         clips = make_dataset(16, seconds=3.0)
         common = dict(encoder="logmel", sampler="ddim", sample_steps=25, val_every=100)
@@ -94,18 +89,5 @@ def trained_models() -> str:
               progress=False)
         train(clips, out, TrainConfig("head", steps=1500, batch_size=8, window=64, lr=1e-3,
                                       channels=[32, 32, 32], **common), progress=False)
-        torch.set_num_threads(previous)
         _TRAINED["dir"] = out
     return _TRAINED["dir"]
-
-
-@pytest.fixture(autouse=True)
-def one_thread():
-    """The engine tests run tiny models: one thread avoids OpenMP oversubscription on a shared
-    2-core machine (measured: 2 threads under load made the training fixture ~15x slower)."""
-    import torch
-
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)

@@ -36,13 +36,6 @@ def tiny_model_dir(root: Path) -> Path:
     return _MODEL["dir"]
 
 
-@pytest.fixture(scope="session")
-def tiny_model(tmp_path_factory) -> Path:
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(2)
-    return tiny_model_dir(tmp_path_factory.getbasetemp())
-
-
 def write_wav(path: Path, seconds: float = 2.0, index: int = 7, rate: int = 16000) -> Path:
     """A real WAV file of a voiced, syllable-shaped signal (the kind the tiny model learned)."""
     clip = make_clip(index, N_VERTICES, seconds)

@@ -11,7 +11,7 @@ from pxr import Sdf, Usd
 from difface_cli.main import cli
 from difface_usd.assets import default_head
 from difface_usd.errors import TopologyError
-from helpers_usd import composed_points, digest_files, tiny_head, tiny_model, tiny_shot, write_wav  # noqa: F401
+from helpers_usd import composed_points, digest_files, tiny_head, tiny_shot, write_wav
 
 
 def _difface(*args, env=None):

@@ -6,7 +6,7 @@ import soundfile as sf
 from difface_usd.engine.api import Edits, load_models, synthesize
 from difface_usd.engine.checkpoints import sha256_file
 from difface_usd.errors import AudioError, EditError, ModelError, TopologyError
-from helpers_engine import SR, make_clip, one_thread, trained_models  # noqa: F401 (autouse fixture)
+from helpers_engine import SR, make_clip, trained_models
 
 
 @pytest.fixture(scope="module")

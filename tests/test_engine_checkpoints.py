@@ -8,7 +8,7 @@ import torch
 from difface_usd.engine import api
 from difface_usd.engine.checkpoints import load_model, paths_for, save_model
 from difface_usd.errors import ModelError, OutputError
-from helpers_engine import random_face_model, one_thread  # noqa: F401 (autouse fixture)
+from helpers_engine import random_face_model
 
 
 def _save(tmp_path, **kw):

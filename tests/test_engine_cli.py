@@ -8,7 +8,7 @@ from click.testing import CliRunner
 from difface_cli.main import cli
 from difface_usd.assets.arkit import ARKIT_INDEX, ARKIT_NAMES
 from difface_usd.corpus.format import FORMAT, FORMAT_VERSION, write_clip_audio, write_clip_motion, write_manifest
-from helpers_engine import make_clip, one_thread  # noqa: F401 (autouse fixture)
+from helpers_engine import make_clip
 
 
 @pytest.fixture

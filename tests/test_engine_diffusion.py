@@ -3,7 +3,6 @@ import numpy as np
 import pytest
 import torch
 
-from helpers_engine import one_thread  # noqa: F401 (autouse fixture)
 
 from difface_usd.engine.diffusion import DDIMScheduler, DDPMScheduler, NoiseSchedule, make_scheduler
 

@@ -2,7 +2,6 @@
 import pytest
 import torch
 
-from helpers_engine import one_thread  # noqa: F401 (autouse fixture)
 
 from difface_usd.engine.models import FaceDenoiser, HeadDenoiser, build_model
 from difface_usd.engine.models.blocks import AudioPyramid

@@ -4,7 +4,7 @@ import torch
 
 from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler
 from difface_usd.engine.sampling import CHUNK_FRAMES, EditBlend, guided_features, sample
-from helpers_engine import random_face_model, one_thread  # noqa: F401 (autouse fixture)
+from helpers_engine import random_face_model
 
 A = 80
 

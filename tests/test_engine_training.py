@@ -9,7 +9,7 @@ from difface_usd.datasets.base import Clip
 from difface_usd.engine.checkpoints import load_model
 from difface_usd.engine.training import TrainConfig, closure_weights, random_head_masks, train
 from difface_usd.errors import TopologyError
-from helpers_engine import make_clip, make_dataset, trained_models, one_thread  # noqa: F401 (autouse fixture)
+from helpers_engine import make_clip, make_dataset, trained_models
 
 
 def _cfg(part="face", **kw):

@@ -7,7 +7,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom
 
 from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
-from helpers_usd import composed_points, digest_files, tiny_model, tiny_shot  # noqa: F401
+from helpers_usd import composed_points, digest_files, tiny_shot
 
 
 def _process(shot, model, **kw):

@@ -25,15 +25,16 @@ def build(out, seed, actors, sentences, unseen_actors, workers, as_json) -> None
     from difface_usd.corpus.build import build_corpus
 
     if as_json:
-        manifest = build_corpus(out, seed, actors, sentences, unseen_actors, workers)
+        manifest = build_corpus(out, seed=seed, actors=actors, sentences=sentences, unseen_actors=unseen_actors,
+                                workers=workers)
         click.echo(json.dumps({**manifest["summary"], "build_seconds": manifest["build_seconds"]}, sort_keys=True))
         return
     from rich.progress import Progress
 
     with Progress() as bar:
         task = bar.add_task("clips", total=None)
-        manifest = build_corpus(out, seed, actors, sentences, unseen_actors, workers,
-                                progress=lambda done, total: bar.update(task, completed=done, total=total))
+        manifest = build_corpus(out, seed=seed, actors=actors, sentences=sentences, unseen_actors=unseen_actors,
+                                workers=workers, progress=lambda done, total: bar.update(task, completed=done, total=total))
     summary = manifest["summary"]
     click.echo(f"{out}: {summary['clips']} clips, {summary['duration_s'] / 60:.1f} min of speech "
                f"in {manifest['build_seconds']:.0f} s")

@@ -25,6 +25,6 @@ def clip_motion(phones, audio: np.ndarray, sample_rate: int, style: SpeakingStyl
     pitch_z = prosody.zscore(np.log(np.maximum(f0, 1.0)), voiced) * voiced
     expression.add_blinks(weights, t, style, rng)
     expression.add_gaze(weights, t, rng)
-    expression.add_brows(weights, t, pitch_z, loud_z, style, rng)
-    head = head_rotation(loud_z, pitch_z, voiced, fps, style, rng)
+    expression.add_brows(weights, t, pitch_z, loud_z, style=style, rng=rng)
+    head = head_rotation(loud_z, pitch_z, voiced, fps=fps, style=style, rng=rng)
     return np.clip(weights, 0.0, 1.0).astype(np.float32), head

@@ -64,8 +64,8 @@ def speech_weights(phones, n_frames: int, fps: float, style: SpeakingStyle,
     total = np.full(n_frames, 1e-4)                 # a faint rest pose keeps empty stretches defined
     for label, start, end in phones:
         viseme = VISEMES[label]
-        d = _dominance(t, start, end, viseme.alpha,
-                       style.anticipation_s * viseme.spread, style.carryover_s * viseme.spread)
+        d = _dominance(t, start, end, alpha=viseme.alpha,
+                       lead=style.anticipation_s * viseme.spread, lag=style.carryover_s * viseme.spread)
         total += d
         jitter = float(np.exp(rng.normal(0.0, style.target_jitter)))
         for channel, value in viseme.targets.items():

@@ -105,5 +105,5 @@ def read_shot_audio(audio: UsdMedia.SpatialAudio) -> ShotAudio:
     first = int(round(offset * rate))
     part = samples[first:first + int(round(plays * rate))]
     part = audio_io.check_audio(part, rate, f"{name} (from mediaOffset {offset:g} s)")
-    return ShotAudio(str(prim.GetPath()), value.resolvedPath, part, rate, start, offset,
-                     hashlib.sha256(data).hexdigest())
+    return ShotAudio(prim=str(prim.GetPath()), file=value.resolvedPath, samples=part, sample_rate=rate,
+                     start=start, media_offset=offset, sha256=hashlib.sha256(data).hexdigest())

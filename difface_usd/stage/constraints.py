@@ -28,7 +28,7 @@ def face_known(plan: PartPlan, shot: Shot, fps: float, n_model: int, rest: np.nd
     """(values [F, V, 3], mask [F]) for ``Edits.face_values``/``face_mask``."""
     current = plan.current if plan.current is not None else np.broadcast_to(rest, (shot.n_frames, *rest.shape))
     resampled = resample_frames(current, shot.tcps, fps, n_model).astype(np.float32)
-    return _known(plan, shot, fps, n_model, resampled, lambda v: v)
+    return _known(plan, shot, fps, n_model, resampled=resampled, to_model=lambda v: v)
 
 
 def head_known(plan: PartPlan, shot: Shot, fps: float, n_model: int):
@@ -37,7 +37,8 @@ def head_known(plan: PartPlan, shot: Shot, fps: float, n_model: int):
         resampled = np.zeros((n_model, 3), np.float32)
     else:
         resampled = quat_to_axis_angle(resample_rotations(plan.current, shot.tcps, fps, n_model)).astype(np.float32)
-    return _known(plan, shot, fps, n_model, resampled, lambda q: quat_to_axis_angle(q).astype(np.float32))
+    return _known(plan, shot, fps, n_model, resampled=resampled,
+                  to_model=lambda q: quat_to_axis_angle(q).astype(np.float32))
 
 
 def paste(result: np.ndarray, plan: PartPlan | None) -> np.ndarray:

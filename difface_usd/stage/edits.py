@@ -83,7 +83,7 @@ def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> 
             raise EditError(f"{prim.GetPath()}.{names.edit_attr(name, 'points')}: keyframe at time "
                             f"{shot.start + frame:g} has {len(points)} points, the mesh has {n_vertices}")
     head_keys = _keys(prim, names.edit_attr(name, "orient"), shot, _quat)
-    return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys, head_keys)
+    return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys=face_keys, head_keys=head_keys)
 
 
 def read_edits(prims: list[Usd.Prim], shot: Shot, n_vertices: int | None, applied: set[str]) -> list[Edit]:
@@ -104,10 +104,6 @@ class PartPlan:
     regenerate: np.ndarray                      # [N] bool, True = sample anew
     keys: dict[int, np.ndarray]                 # shot frame -> exact value to meet
     current: np.ndarray | None                  # [N, ...] the composed animation to keep, None = none
-
-    @property
-    def touches_everything(self) -> bool:
-        return self.current is None or bool(self.regenerate.all())
 
 
 def plan_part(edits: list[Edit], part: str, shot: Shot, current: np.ndarray | None) -> PartPlan | None:
