@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from difface_usd.engine import api
-from difface_usd.engine.checkpoints import load_model, paths_for, save_model
+from difface_usd.engine.checkpoints import FORMAT_VERSION, UPGRADES, load_model, paths_for, save_model
 from difface_usd.errors import ModelError, OutputError
 from helpers_engine import random_face_model
 
@@ -72,3 +72,56 @@ def test_default_models_missing_names_the_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(api, "DEFAULT_MODEL_DIR", tmp_path / "models")
     with pytest.raises(ModelError, match=str(tmp_path / "models")):
         api.load_models(None)
+
+
+def _full_config():
+    return {"part": "face", "fps": 30.0, "diffusion": {"n_steps": 50, "schedule": "linear", "prediction": "x0"},
+            "defaults": {"sampler": "ddim", "steps": 10, "guidance": 0.5}}
+
+
+def _rewrite(tmp_path, change):
+    js = tmp_path / "face.json"
+    cfg = json.loads(js.read_text())
+    change(cfg)
+    js.write_text(json.dumps(cfg))
+
+
+def test_a_version_1_checkpoint_loads_through_the_upgrade_hook(tmp_path):
+    m = random_face_model()
+    save_model(tmp_path / "face", m, _full_config(), {"template": torch.zeros(20, 3)})
+
+    def as_v1(cfg):   # what version 1 wrote: the vertex count twice
+        cfg["format_version"] = 1
+        cfg["n_vertices"] = cfg["architecture"]["n_vertices"]
+
+    _rewrite(tmp_path, as_v1)
+    assert FORMAT_VERSION == 2 and 1 in UPGRADES
+    loaded, config, _ = load_model(tmp_path / "face")
+    assert config["format_version"] == FORMAT_VERSION and "n_vertices" not in config
+    assert config["architecture"] == m.architecture()
+    for (k, a), (_, b) in zip(m.state_dict().items(), loaded.state_dict().items()):
+        assert a.numpy().tobytes() == b.numpy().tobytes(), k
+    _rewrite(tmp_path, lambda cfg: cfg.update(n_vertices=21))
+    with pytest.raises(ModelError, match="n_vertices 21 disagrees"):
+        load_model(tmp_path / "face")
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda c: c.update(format_version=FORMAT_VERSION + 1), "version 1 to"),
+    (lambda c: c.update(format="something-else"), "not a difface-model"),
+    (lambda c: c["diffusion"].update(schedule="cosine"), "'cosine' predicting 'x0' is not supported"),
+    (lambda c: c["diffusion"].update(prediction="epsilon"), "predicting 'epsilon' is not supported"),
+    (lambda c: c["diffusion"].update(n_steps=0), "n_steps must be"),
+    (lambda c: c["defaults"].update(sampler="euler"), "defaults.sampler 'euler'"),
+    (lambda c: c["defaults"].update(steps=51), "defaults.steps 51 outside 1..50"),
+    (lambda c: c["defaults"].update(guidance=float("nan")), "defaults.guidance"),
+    (lambda c: c.update(part="head"), "part 'head' but a face architecture"),
+    (lambda c: c.update(fps=0), "fps must be"),
+])
+def test_unsupported_settings_are_refused_naming_the_file(tmp_path, change, message):
+    save_model(tmp_path / "face", random_face_model(), _full_config(), {"template": torch.zeros(20, 3)})
+    load_model(tmp_path / "face")   # as written: accepted
+    _rewrite(tmp_path, change)
+    with pytest.raises(ModelError, match="face.safetensors") as err:
+        load_model(tmp_path / "face")
+    assert message in str(err.value)

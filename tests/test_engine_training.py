@@ -41,6 +41,16 @@ def test_validation_loss_falls_during_training():
     assert after < 0.7 * before
 
 
+def test_progress_callback_sees_every_step_and_the_validation_loss(tmp_path):
+    clips = make_dataset(3, seconds=1.5)
+    train(clips, tmp_path, _cfg(steps=2), progress=False)
+    seen = []
+    train(clips, tmp_path, _cfg(steps=5, val_every=2), progress=seen.append)   # resumes at step 2
+    assert [s.step for s in seen] == [3, 4, 5] and {s.total for s in seen} == {5} and {s.part for s in seen} == {"face"}
+    assert seen[0].val_loss is None and seen[1].val_loss is not None and seen[2].val_loss != seen[1].val_loss
+    assert all(np.isfinite(s.loss) for s in seen)
+
+
 def test_resume_continues_exactly(tmp_path):
     clips = make_dataset(3, seconds=1.5)
     straight = train(clips, tmp_path / "a", _cfg(steps=6, save_every=3), progress=False)

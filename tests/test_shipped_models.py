@@ -31,8 +31,36 @@ def test_models_are_safetensors_within_20_mb():
         assert st.stat().st_size <= 20 * 2**20
         config = json.loads((MODELS / f"{part}.json").read_text())
         assert config["part"] == part and config["fps"] == 30.0
+
+
+def test_face_model_is_built_on_the_default_head():
+    from difface_usd.engine.checkpoints import sha256_array
+
     face = json.loads((MODELS / "face.json").read_text())
-    assert face["template_sha256"] == default_head().sha256 or face["n_vertices"] == len(default_head().points)
+    points = default_head().points
+    assert face["architecture"]["n_vertices"] == len(points)
+    assert face["template_sha256"] == sha256_array(points)
+
+
+def test_shipped_checkpoints_load_bit_identically():
+    """Through the format upgrade (if the JSON is older): every tensor as stored, the config as
+    stored but for what the upgrade changes."""
+    from safetensors.torch import load_file
+
+    from difface_usd.engine.checkpoints import FORMAT_VERSION, MODEL_PREFIX, load_model
+
+    for part in ("face", "head"):
+        stored = load_file(MODELS / f"{part}.safetensors")
+        on_disk = json.loads((MODELS / f"{part}.json").read_text())
+        model, config, extra = load_model(MODELS / part)
+        loaded = {**{MODEL_PREFIX + k: v for k, v in model.state_dict().items()}, **extra}
+        assert loaded.keys() == stored.keys()
+        for name, tensor in stored.items():
+            assert loaded[name].dtype == tensor.dtype, name
+            assert loaded[name].contiguous().numpy().tobytes() == tensor.numpy().tobytes(), name
+        assert config["format_version"] == FORMAT_VERSION
+        upgraded = {k for k in on_disk if on_disk[k] != config.get(k, object())}
+        assert upgraded <= {"format_version", "n_vertices"}
 
 
 def test_default_synthesis_uses_the_shipped_models(takes):

@@ -3,6 +3,7 @@ import subprocess
 import sys
 
 import difface_usd.stage  # noqa: F401  registers the plugin before the registry is touched
+from difface_usd.engine.diffusion import SCHEDULERS   # numpy only, no torch
 from difface_usd_schemas import PLUGIN_DIR, SCHEMA_SOURCE
 from pxr import Usd, UsdGeom
 
@@ -28,7 +29,8 @@ def test_schemas_registered_with_fallbacks():
     face.ApplyAPI("DiffaceEditAPI", "fix")
     assert face.HasAPI("DiffaceSamplingAPI")            # built in: one property set for face and head
     assert face.GetAttribute("difface:sampler").Get() == "default"
-    assert face.GetAttribute("difface:sampler").GetMetadata("allowedTokens") == ["default", "ddim", "ddpm"]
+    # the schema's tokens are the engine's scheduler registry (a drift test: the schema is generated)
+    assert face.GetAttribute("difface:sampler").GetMetadata("allowedTokens") == ["default", *sorted(SCHEDULERS)]
     assert face.GetAttribute("difface:samples").Get() == 1
     assert face.GetAttribute("difface:guidanceScale").Get() == -1
     assert tuple(head.GetAttribute("difface:pivot").Get()) == (0, 0, 0)

@@ -5,6 +5,8 @@ import json
 
 import click
 
+from difface_cli.commands.process import SAMPLERS
+
 
 def _scales(text: str | None) -> list[float] | None:
     if not text:
@@ -28,7 +30,7 @@ def _scales(text: str | None) -> list[float] | None:
 @click.option("--samples", type=click.IntRange(min=1), default=1, show_default=True,
               help="Samples per clip (Div^L / Div^H need at least 2).")
 @click.option("--steps", type=click.IntRange(min=1), default=None, help="Sampling steps (default: the model's).")
-@click.option("--sampler", type=click.Choice(["ddim", "ddpm"]), default=None, help="Default: the model's.")
+@click.option("--sampler", type=SAMPLERS, default=None, help="Default: the model's.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Clip i uses seed + i.")
 @click.option("--regions", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Lip regions (.json/.npz: lips, lip_upper_mid, lip_lower_mid) for a topology other "

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from hydra_preview.preview import BACKENDS
+
 
 def _resolution(ctx, param, value: str) -> tuple[int, int]:
     try:
@@ -19,7 +21,7 @@ def _resolution(ctx, param, value: str) -> tuple[int, int]:
 @click.option("--frames", default=None, metavar="A:B", help="Stage frames to render, inclusive (default: the shot).")
 @click.option("--resolution", default="512x512", callback=_resolution, metavar="WxH", show_default=True)
 @click.option("--camera", default=None, metavar="PATH", help="A UsdGeom.Camera prim (default: automatic framing).")
-@click.option("--backend", type=click.Choice(["auto", "vtk", "raster"]), default="auto", show_default=True,
+@click.option("--backend", type=click.Choice(BACKENDS), default="auto", show_default=True,
               help="auto = VTK off-screen if it renders here, else the numpy rasterizer.")
 @click.option("--variants", default="selected", show_default=True, metavar="selected|all|/PRIM{SET}",
               help="Render the selected variant, or every variant of a variant set (plus a side-by-side movie).")

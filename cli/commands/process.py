@@ -6,7 +6,9 @@ from contextlib import contextmanager
 
 import click
 
-SAMPLERS = click.Choice(["ddim", "ddpm"])
+from difface_usd.engine.diffusion import SCHEDULERS   # numpy only: no torch for --help
+
+SAMPLERS = click.Choice(sorted(SCHEDULERS))
 
 
 def sampling_options(func):

@@ -1,9 +1,20 @@
-"""``difface train face|head``: train, resume or fine-tune a denoiser on a dataset folder."""
+"""``difface train face|head``: train, resume or fine-tune a denoiser on a dataset folder.
+
+Every default is ``TrainConfig``'s (read from the dataclass, not repeated here).
+"""
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
+from dataclasses import fields
 
 import click
+
+from difface_cli.commands.process import SAMPLERS
+from difface_usd.engine.training import TrainConfig   # the engine first: it sets the OpenMP policy before torch
+
+DEFAULTS = {f.name: f.default for f in fields(TrainConfig) if f.name != "part"}
+FACE, HEAD = TrainConfig("face"), TrainConfig("head")   # the part-dependent defaults
 
 
 def _channels(value: str | None):
@@ -15,6 +26,30 @@ def _channels(value: str | None):
         raise click.BadParameter("expected comma-separated integers, e.g. 64,128,256") from None
 
 
+def _default(name: str, **kw):
+    """A click option for the TrainConfig field ``name``, with its default."""
+    return click.option(f"--{name.replace('_', '-')}", name, default=DEFAULTS[name], show_default=True, **kw)
+
+
+@contextmanager
+def _train_bar(enabled: bool, part: str):
+    """A ``progress(TrainStep)`` callback drawing a rich bar (None when quiet)."""
+    if not enabled:
+        yield None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn(f"train {part}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[info]}"), TimeRemainingColumn()) as bar:
+        task = bar.add_task("train", total=None, info="")
+
+        def report(s) -> None:
+            info = f"loss {s.loss:.4f}" + (f" val {s.val_loss:.4f}" if s.val_loss is not None else "")
+            bar.update(task, completed=s.step, total=s.total, info=info)
+
+        yield report
+
+
 @click.command(name="train", help="Train a face or head model.")
 @click.argument("part", type=click.Choice(["face", "head"]))
 @click.option("--data", required=True, type=click.Path(exists=True, file_okay=False),
@@ -23,35 +58,33 @@ def _channels(value: str | None):
               help="Output folder: <part>.safetensors/.json and a resumable <part>.train_state.")
 @click.option("--init", type=click.Path(exists=True, dir_okay=False), help="Fine-tune from this checkpoint.")
 @click.option("--new-style", help="With --init: add this style and train only style + decoder.")
-@click.option("--steps", type=int, default=2000, show_default=True, help="Total optimiser steps.")
-@click.option("--batch-size", type=int, default=16, show_default=True)
-@click.option("--window", type=int, help="Frames per window [default: 30 face, 288 head].")
-@click.option("--lr", type=float, default=1e-4, show_default=True)
-@click.option("--encoder", default="whisper-tiny.en", show_default=True, help="Audio encoder name.")
-@click.option("--channels", help="Trunk channels per level, e.g. 64,128,256.")
-@click.option("--styles/--no-styles", default=False, help="One style vector per training subject.")
-@click.option("--closure-weight", type=float, default=5.0, show_default=True,
-              help="Face: loss weight of frames inside p/b/m phonemes (when the data has timings).")
-@click.option("--audio-dropout", type=float, default=0.1, show_default=True,
-              help="Share of samples trained without audio (what classifier-free guidance needs).")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--val-every", type=int, default=100, show_default=True)
-@click.option("--save-every", type=int, default=500, show_default=True)
-@click.option("--sampler", type=click.Choice(["ddpm", "ddim"]), default="ddpm", show_default=True,
-              help="Default sampler written into the checkpoint.")
-@click.option("--sample-steps", type=int, default=500, show_default=True)
-@click.option("--guidance", type=float, help="Default guidance [default: 0.5 face, 1.0 head].")
+@_default("steps", type=int, help="Total optimiser steps.")
+@_default("batch_size", type=int)
+@click.option("--window", type=int, help=f"Frames per window [default: {FACE.window} face, {HEAD.window} head].")
+@_default("lr", type=float)
+@_default("encoder", help="Audio encoder name.")
+@click.option("--channels", help="Trunk channels per level, e.g. 64,128,256 [default: the part's].")
+@click.option("--styles/--no-styles", default=DEFAULTS["styles"], help="One style vector per training subject.")
+@_default("closure_weight", type=float,
+          help="Face: loss weight of frames inside p/b/m phonemes (when the data has timings).")
+@_default("audio_dropout", type=float,
+          help="Share of samples trained without audio (what classifier-free guidance needs).")
+@_default("seed", type=int)
+@_default("val_every", type=int)
+@_default("save_every", type=int)
+@_default("sampler", type=SAMPLERS, help="Default sampler written into the checkpoint.")
+@_default("sample_steps", type=int)
+@click.option("--guidance", type=float,
+              help=f"Default guidance [default: {FACE.guidance} face, {HEAD.guidance} head].")
 @click.option("--threads", type=int, default=2, show_default=True, help="torch CPU threads.")
 @click.option("--json", "as_json", is_flag=True, help="No progress bar; print a JSON summary.")
-def command(part, data, out, init, new_style, steps, batch_size, window, lr, encoder, channels, styles,
-            closure_weight, audio_dropout, seed, val_every, save_every, sampler, sample_steps, guidance, threads, as_json):
-    from difface_usd.engine.training import TrainConfig, read_config, train   # before torch: sets OpenMP policy
-
+def command(part, data, out, threads, as_json, channels, **settings):
     import torch
 
     from difface_usd.datasets import open_dataset
+    from difface_usd.engine.training import read_config, train
 
-    if new_style and not init:
+    if settings["new_style"] and not settings["init"]:
         raise click.BadParameter("--new-style needs --init", param_hint="--new-style")
     torch.set_num_threads(threads)
     clips, val = open_dataset(data, "train"), open_dataset(data, "val")   # lazy: read clip by clip
@@ -59,13 +92,9 @@ def command(part, data, out, init, new_style, steps, batch_size, window, lr, enc
         clips, val = open_dataset(data, "all"), None
     elif not len(val):
         val = []
-    cfg = TrainConfig(part, steps=steps, batch_size=batch_size, window=window, lr=lr, encoder=encoder,
-                      channels=_channels(channels), styles=styles, closure_weight=closure_weight,
-                      audio_dropout=audio_dropout, seed=seed, val_every=val_every,
-                      save_every=save_every, sampler=sampler, sample_steps=sample_steps, guidance=guidance,
-                      init=init, new_style=new_style)
-    path = train(clips, out, cfg, val_clips=val, progress=not as_json,
-                 log=None if as_json else click.echo)
+    cfg = TrainConfig(part, channels=_channels(channels), **settings)
+    with _train_bar(not as_json, part) as progress:
+        path = train(clips, out, cfg, val_clips=val, progress=progress, log=None if as_json else click.echo)
     config = read_config(path)
     summary = {"model": str(path), "part": part, "steps": config["training"]["completed_steps"],
                "val_loss": config["training"]["val_loss"], "styles": config["styles"],

@@ -2,13 +2,21 @@
 
 Never pickles. Both files are written to temporaries in the destination folder and renamed, the
 JSON last, so a reader never sees a half-written model.
+
+The JSON carries ``format_version``. A reader upgrades an older config step by step through
+``UPGRADES`` (version -> function returning the next version's config, as OpenTimelineIO does for
+its schemas), then checks every setting it builds from (``check_config``): the model from
+``architecture``, the noise schedule from ``diffusion``, the sampler defaults from ``defaults``.
+The tensors are never rewritten, so an upgraded checkpoint loads bit-identically.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -18,10 +26,13 @@ from safetensors.torch import load_file, save_file
 from difface_usd.atomic import replacing, write_text
 from difface_usd.errors import ModelError
 
+from .diffusion import SCHEDULERS, NoiseSchedule
 from .models import Denoiser, build_model
 
 FORMAT = "difface-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+MODEL_PREFIX = "model."     # the denoiser's own tensors; other names are extras (template, bounds)
+PARTS = ("face", "head")
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -68,10 +79,20 @@ def load_tensors(path: str | os.PathLike) -> tuple[dict[str, torch.Tensor], dict
     return tensors, config
 
 
+def model_tensors(model: Denoiser) -> dict[str, torch.Tensor]:
+    """The denoiser's state dict under ``MODEL_PREFIX`` (as checkpoints and train states store it)."""
+    return {MODEL_PREFIX + k: v for k, v in model.state_dict().items()}
+
+
+def model_state(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The inverse of ``model_tensors``: the state dict found among a file's tensors."""
+    return {k.removeprefix(MODEL_PREFIX): v for k, v in tensors.items() if k.startswith(MODEL_PREFIX)}
+
+
 def save_model(path: str | os.PathLike, model: Denoiser, config: dict,
                extra: dict[str, torch.Tensor] | None = None) -> tuple[Path, Path]:
     """Save a denoiser; ``config`` must not hold ``architecture`` (taken from the model)."""
-    tensors = {f"model.{k}": v for k, v in model.state_dict().items()}
+    tensors = model_tensors(model)
     tensors.update(extra or {})
     full = {"format": FORMAT, "format_version": FORMAT_VERSION, "architecture": model.architecture(), **config}
     save_tensors(Path(path), tensors, full)
@@ -79,16 +100,76 @@ def save_model(path: str | os.PathLike, model: Denoiser, config: dict,
 
 
 def load_model(path: str | os.PathLike) -> tuple[Denoiser, dict, dict[str, torch.Tensor]]:
-    """Load a denoiser: ``(model in eval mode, config, non-model tensors)``."""
+    """Load a denoiser: ``(model in eval mode, config (upgraded and checked), non-model tensors)``."""
     st_path, _ = paths_for(path)
     tensors, config = load_tensors(path)
-    if config.get("format") != FORMAT or config.get("format_version") != FORMAT_VERSION:
-        raise ModelError(f"{st_path} is not a {FORMAT} v{FORMAT_VERSION} checkpoint")
+    config = check_config(upgrade_config(config, st_path), st_path)
     try:
         model = build_model(config["architecture"])
-        state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-        model.load_state_dict(state, strict=True)
+        model.load_state_dict(model_state(tensors), strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise ModelError(f"{st_path} does not match its architecture: {exc}") from exc
-    extra = {k: v for k, v in tensors.items() if not k.startswith("model.")}
+    extra = {k: v for k, v in tensors.items() if not k.startswith(MODEL_PREFIX)}
     return model.eval(), config, extra
+
+
+# ---------------------------------------------------------------------------------------------
+# format versions
+
+def _v1_to_v2(config: dict, path: Path) -> dict:
+    """v1 stored the face's vertex count twice: at the top level and in ``architecture``."""
+    config = dict(config)
+    top = config.pop("n_vertices", None)
+    inside = config.get("architecture", {}).get("n_vertices")
+    if top is not None and top != inside:
+        raise ModelError(f"{path}: n_vertices {top} disagrees with its architecture's {inside}")
+    return {**config, "format_version": 2}
+
+
+UPGRADES: dict[int, Callable[[dict, Path], dict]] = {1: _v1_to_v2}
+
+
+def upgrade_config(config: dict, path: Path) -> dict:
+    """The config of any known format version, brought to ``FORMAT_VERSION``."""
+    version = config.get("format_version")
+    if config.get("format") != FORMAT or not isinstance(version, int) or not 1 <= version <= FORMAT_VERSION:
+        raise ModelError(f"{path} is not a {FORMAT} checkpoint of version 1 to {FORMAT_VERSION} "
+                         f"(format {config.get('format')!r}, version {version!r})")
+    while version < FORMAT_VERSION:
+        config = UPGRADES[version](config, path)
+        version = config["format_version"]
+    return config
+
+
+def check_config(config: dict, path: Path) -> dict:
+    """Refuse settings this code cannot honour (each is what a model, schedule or sampler is built
+    from); keys a config does not carry are left to the caller that needs them."""
+    arch = config.get("architecture")
+    if not isinstance(arch, dict) or arch.get("kind") not in PARTS:
+        raise ModelError(f"{path}: architecture.kind must be one of {', '.join(PARTS)}, got {arch!r}")
+    if "part" in config and config["part"] != arch["kind"]:
+        raise ModelError(f"{path}: part {config['part']!r} but a {arch['kind']} architecture")
+    if "fps" in config and not _positive(config["fps"]):
+        raise ModelError(f"{path}: fps must be a positive number, got {config['fps']!r}")
+    if "diffusion" in config:
+        try:
+            n_steps = NoiseSchedule.from_config(config["diffusion"]).n_steps
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"{path}: diffusion {exc}") from None
+        _check_defaults(config.get("defaults", {}), n_steps, path)
+    return config
+
+
+def _check_defaults(defaults: dict, n_steps: int, path: Path) -> None:
+    if "sampler" in defaults and defaults["sampler"] not in SCHEDULERS:
+        raise ModelError(f"{path}: defaults.sampler {defaults['sampler']!r} is not one of {', '.join(SCHEDULERS)}")
+    steps = defaults.get("steps", 1)
+    if not (isinstance(steps, int) and 1 <= steps <= n_steps):
+        raise ModelError(f"{path}: defaults.steps {steps!r} outside 1..{n_steps}")
+    guidance = defaults.get("guidance", 0.0)
+    if not (isinstance(guidance, (int, float)) and math.isfinite(guidance)):
+        raise ModelError(f"{path}: defaults.guidance must be a finite number, got {guidance!r}")
+
+
+def _positive(value) -> bool:
+    return isinstance(value, (int, float)) and math.isfinite(value) and value > 0

@@ -15,6 +15,24 @@ import numpy as np
 class NoiseSchedule:
     """Linear betas scaled as in guided-diffusion: ``1000/N * [1e-4, 0.02]`` over N steps."""
 
+    kind = "linear"       # the only beta schedule implemented
+    prediction = "x0"     # what the denoisers predict; every scheduler here takes x0
+
+    @classmethod
+    def from_config(cls, diffusion: dict) -> "NoiseSchedule":
+        """The schedule a checkpoint's ``diffusion`` block (``config()``) describes; ValueError
+        for one this code does not implement."""
+        n_steps, kind, prediction = (diffusion.get(k) for k in ("n_steps", "schedule", "prediction"))
+        if kind != cls.kind or prediction != cls.prediction:
+            raise ValueError(f"schedule {kind!r} predicting {prediction!r} is not supported "
+                             f"(only {cls.kind!r} predicting {cls.prediction!r})")
+        if not isinstance(n_steps, int) or isinstance(n_steps, bool) or n_steps < 1:
+            raise ValueError(f"n_steps must be a whole number >= 1, got {n_steps!r}")
+        return cls(n_steps)
+
+    def config(self) -> dict:
+        return {"n_steps": self.n_steps, "schedule": self.kind, "prediction": self.prediction}
+
     def __init__(self, n_steps: int = 500):
         scale = 1000.0 / n_steps
         self.n_steps = n_steps

@@ -21,7 +21,8 @@ from difface_usd import __version__
 from difface_usd.datasets.base import Clip
 from difface_usd.errors import DifaceError, ModelError, TopologyError
 
-from .checkpoints import load_model, load_tensors, paths_for, save_model, save_tensors, sha256_array
+from .checkpoints import (load_model, load_tensors, model_state, model_tensors, paths_for, save_model,
+                          save_tensors, sha256_array)
 from .diffusion import NoiseSchedule
 from .models import Denoiser, FaceDenoiser, HeadDenoiser
 
@@ -290,16 +291,103 @@ def _add_style(model: Denoiser) -> int:
     return old.shape[0]
 
 
+@dataclass
+class TrainStep:
+    """What ``train``'s ``progress`` callback is given after every optimiser step."""
+
+    part: str
+    step: int                     # steps done (a resumed run starts above 0)
+    total: int                    # cfg.steps
+    loss: float                   # this step's training loss
+    val_loss: float | None        # the latest validation loss, None before the first
+
+
+@dataclass
+class _Start:
+    """What a run starts from: the model and what its checkpoint records beside the weights."""
+
+    cfg: TrainConfig
+    model: Denoiser
+    encoder: object               # an audio.AudioEncoder
+    norm: dict
+    styles: list[str]
+    extra: dict[str, torch.Tensor]   # tensors saved beside the model (template, bounds)
+    base: dict = field(default_factory=dict)   # config of the checkpoint fine-tuned from
+    fixed_style: int | None = None             # every clip trains this style (--new-style)
+
+
+def _fresh(cfg: TrainConfig, train_clips: Sequence[Clip]) -> _Start:
+    """A new model, normalised on the training clips, its weights drawn from ``cfg.seed`` only."""
+    from .audio import get_encoder
+
+    encoder = get_encoder(cfg.encoder, **cfg.encoder_config)
+    styles = sorted(_subjects(train_clips)) if cfg.styles else []
+    with torch.random.fork_rng():
+        torch.manual_seed(cfg.seed)
+        model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
+    return _Start(cfg=cfg, model=model, encoder=encoder, norm=norm, styles=styles, extra=extra)
+
+
+def _fine_tune(cfg: TrainConfig, fps: float) -> _Start:
+    """The ``cfg.init`` checkpoint with its encoder, normalisation and schedule (and, with
+    ``cfg.new_style``, one more style row: only the styles and the decoder then train)."""
+    from .audio import get_encoder
+
+    model, base, extra = load_model(cfg.init)
+    if base.get("part") != cfg.part:
+        raise ModelError(f"{cfg.init} is a {base.get('part')} model, not {cfg.part}")
+    if abs(float(base["fps"]) - fps) > 1e-6:
+        raise ModelError(f"{cfg.init} runs at {base['fps']} fps, the data at {fps} fps")
+    cfg = replace(cfg, diffusion_steps=NoiseSchedule.from_config(base["diffusion"]).n_steps)   # the base schedule
+    styles, fixed_style = list(base.get("styles", [])), None
+    if cfg.new_style:
+        with torch.random.fork_rng():
+            torch.manual_seed(cfg.seed)
+            fixed_style = _add_style(model)
+        styles.append(cfg.new_style)
+        for name, p in model.named_parameters():
+            p.requires_grad_(name.startswith(("style.", "decoder.")))
+    encoder = get_encoder(base["audio_encoder"]["name"], **base["audio_encoder"]["config"])
+    return _Start(cfg=cfg, model=model, encoder=encoder, norm=base["normalisation"], styles=styles, extra=extra,
+                  base=base, fixed_style=fixed_style)
+
+
+def _prepare(start: _Start, clips: Sequence[Clip]) -> list[PreparedClip]:
+    return prepare_clips(clips, start.cfg.part, start.encoder, start.norm, start.styles,
+                         closure_weight=start.cfg.closure_weight, fixed_style=start.fixed_style,
+                         n_vertices=getattr(start.model, "n_vertices", None))
+
+
+def _checkpoint_config(start: _Start, *, fps: float, step: int, val_loss: float | None,
+                       n_train: int, n_val: int) -> dict:
+    """The JSON written beside the weights (``checkpoints.save_model`` adds format and architecture)."""
+    cfg = start.cfg
+    config = {
+        "part": cfg.part, "fps": fps, "tool_version": __version__,
+        "audio_encoder": {"name": start.encoder.name, "config": start.encoder.config()},
+        "normalisation": start.norm, "styles": start.styles,
+        "diffusion": NoiseSchedule(cfg.diffusion_steps).config(),
+        "defaults": {"sampler": cfg.sampler, "steps": min(cfg.sample_steps, cfg.diffusion_steps),
+                     "guidance": cfg.guidance},
+        "training": {**{k: v for k, v in asdict(cfg).items() if k not in ("encoder", "encoder_config")},
+                     "completed_steps": step, "val_loss": val_loss,
+                     "train_clips": n_train, "val_clips": n_val, "base": start.base.get("training")},
+    }
+    if cfg.part == "face":
+        config["template_sha256"] = sha256_array(start.extra["template"].numpy())
+    return config
+
+
 def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
           val_clips: Sequence[Clip] | None = None,
-          progress: bool = True, log: Callable[[str], None] | None = None) -> Path:
+          progress: Callable[[TrainStep], None] | None = None, log: Callable[[str], None] | None = None) -> Path:
     """Train (or resume, or fine-tune) and write ``out_dir/<part>.safetensors`` + ``.json``.
 
     A ``<part>.train_state`` file pair beside it (model + Adam state + step) makes the run resumable:
-    calling again with the same ``out_dir`` continues to ``cfg.steps``.
+    calling again with the same ``out_dir`` continues to ``cfg.steps``. ``progress`` is called
+    with a ``TrainStep`` after every step (the CLI draws its bar from it); ``log`` gets a line
+    per validation.
     """
-    from .audio import get_encoder
-
     out_dir = Path(out_dir)
     if val_clips is None:
         train_clips, val_clips = _split(clips)
@@ -308,64 +396,24 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
     if not train_clips:
         raise DifaceError("the training set is empty")
     fps = float(train_clips[0].fps)
-    base_cfg: dict = {}
-    fixed_style = None
-    if cfg.init:
-        model, base_cfg, extra = load_model(cfg.init)
-        if base_cfg.get("part") != cfg.part:
-            raise ModelError(f"{cfg.init} is a {base_cfg.get('part')} model, not {cfg.part}")
-        if abs(float(base_cfg["fps"]) - fps) > 1e-6:
-            raise ModelError(f"{cfg.init} runs at {base_cfg['fps']} fps, the data at {fps} fps")
-        cfg = replace(cfg, diffusion_steps=int(base_cfg["diffusion"]["n_steps"]))   # keep the base schedule
-        enc_name, enc_cfg = base_cfg["audio_encoder"]["name"], base_cfg["audio_encoder"]["config"]
-        norm, styles = base_cfg["normalisation"], list(base_cfg.get("styles", []))
-        if cfg.new_style:
-            with torch.random.fork_rng():
-                torch.manual_seed(cfg.seed)
-                fixed_style = _add_style(model)
-            styles.append(cfg.new_style)
-            for name, p in model.named_parameters():
-                p.requires_grad_(name.startswith(("style.", "decoder.")))
-        encoder = get_encoder(enc_name, **enc_cfg)
-    else:
-        encoder = get_encoder(cfg.encoder, **cfg.encoder_config)
-        styles = sorted(_subjects(train_clips)) if cfg.styles else []
-        with torch.random.fork_rng():   # initial weights depend on the seed only
-            torch.manual_seed(cfg.seed)
-            model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
-    n_vertices = getattr(model, "n_vertices", None)
-    train_data = prepare_clips(train_clips, cfg.part, encoder, norm, styles, cfg.closure_weight, fixed_style, n_vertices)
-    val_data = prepare_clips(val_clips, cfg.part, encoder, norm, styles, cfg.closure_weight, fixed_style, n_vertices)
+    start = _fine_tune(cfg, fps) if cfg.init else _fresh(cfg, train_clips)
+    cfg, model = start.cfg, start.model
+    train_data, val_data = _prepare(start, train_clips), _prepare(start, val_clips)
 
-    params = [p for p in model.parameters() if p.requires_grad]
-    optim = torch.optim.Adam(params, lr=cfg.lr)
+    optim = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     schedule = NoiseSchedule(cfg.diffusion_steps)
     step = _resume(out_dir, cfg.part, model, optim)
     val_loss = None
 
     def checkpoint() -> Path:
         """The usable model and the resumable state, both written atomically."""
-        config = {
-            "part": cfg.part, "fps": fps, "tool_version": __version__,
-            "audio_encoder": {"name": encoder.name, "config": encoder.config()},
-            "normalisation": norm, "styles": styles,
-            "diffusion": {"n_steps": cfg.diffusion_steps, "schedule": "linear", "prediction": "x0"},
-            "defaults": {"sampler": cfg.sampler, "steps": min(cfg.sample_steps, cfg.diffusion_steps),
-                         "guidance": cfg.guidance},
-            "training": {**{k: v for k, v in asdict(cfg).items() if k not in ("encoder", "encoder_config")},
-                         "completed_steps": step, "val_loss": val_loss,
-                         "train_clips": len(train_data), "val_clips": len(val_data),
-                         "base": base_cfg.get("training")},
-        }
-        if cfg.part == "face":
-            config["n_vertices"] = model.n_vertices
-            config["template_sha256"] = sha256_array(extra["template"].numpy())
+        config = _checkpoint_config(start, fps=fps, step=step, val_loss=val_loss,
+                                    n_train=len(train_data), n_val=len(val_data))
         _save_state(out_dir, model, optim, step, cfg)
-        fixed = {k: v for k, v in extra.items() if not k.startswith("bounds.")}
-        save_model(out_dir / cfg.part, model, config, {**fixed, **prediction_bounds(model, train_data, extra)})
+        fixed = {k: v for k, v in start.extra.items() if not k.startswith("bounds.")}
+        save_model(out_dir / cfg.part, model, config, {**fixed, **prediction_bounds(model, train_data, start.extra)})
         return paths_for(out_dir / cfg.part)[0]
 
-    bar = _progress_bar(progress, cfg.steps, step, cfg.part)
     model.train()
     while step < cfg.steps:
         gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + step)
@@ -380,8 +428,8 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
                 log(f"step {step}: train {loss.item():.4f} val {val_loss:.4f}")
         if step % cfg.save_every == 0 and step < cfg.steps:
             checkpoint()
-        bar.update(step, loss.item(), val_loss)
-    bar.close()
+        if progress:
+            progress(TrainStep(cfg.part, step, cfg.steps, loss.item(), val_loss))
     model.eval()
     if val_data and val_loss is None:      # a resume that had no steps left still reports it
         val_loss = validation_loss(model, val_data, schedule, cfg)
@@ -407,7 +455,7 @@ def validation_loss(model: Denoiser, data: list[PreparedClip], schedule: NoiseSc
 # resumable state (safetensors + JSON, never pickles)
 
 def _save_state(out_dir: Path, model: Denoiser, optim: torch.optim.Adam, step: int, cfg: TrainConfig) -> None:
-    tensors = {f"model.{k}": v for k, v in model.state_dict().items()}
+    tensors = model_tensors(model)
     names = {id(p): n for n, p in model.named_parameters()}
     for group in optim.param_groups:
         for p in group["params"]:
@@ -429,7 +477,7 @@ def _resume(out_dir: Path, part: str, model: Denoiser, optim: torch.optim.Adam) 
     tensors, meta = load_tensors(st_path)
     if meta.get("architecture") != model.architecture():
         raise ModelError(f"{st_path} was written by a different architecture; use a new --out folder")
-    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    model.load_state_dict(model_state(tensors))
     params = dict(model.named_parameters())
     trainable = {id(p) for g in optim.param_groups for p in g["params"]}
     for n, p in params.items():
@@ -438,35 +486,6 @@ def _resume(out_dir: Path, part: str, model: Denoiser, optim: torch.optim.Adam) 
                               "exp_avg": tensors[f"adam.{n}.exp_avg"].clone(),
                               "exp_avg_sq": tensors[f"adam.{n}.exp_avg_sq"].clone()}
     return int(tensors["step"][0])
-
-
-class _NoBar:
-    def update(self, *a):
-        pass
-
-    def close(self):
-        pass
-
-
-class _RichBar:
-    def __init__(self, total: int, done: int, part: str):
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self.progress = Progress(TextColumn(f"train {part}"), BarColumn(), MofNCompleteColumn(),
-                                 TextColumn("{task.fields[info]}"), TimeRemainingColumn())
-        self.task = self.progress.add_task("train", total=total, completed=done, info="")
-        self.progress.start()
-
-    def update(self, step, loss, val):
-        info = f"loss {loss:.4f}" + (f" val {val:.4f}" if val is not None else "")
-        self.progress.update(self.task, completed=step, info=info)
-
-    def close(self):
-        self.progress.stop()
-
-
-def _progress_bar(enabled: bool, total: int, done: int, part: str):
-    return _RichBar(total, done, part) if enabled else _NoBar()
 
 
 def read_config(path: str | Path) -> dict:

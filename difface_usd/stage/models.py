@@ -11,7 +11,8 @@ SHIPPED_MODELS = Path(difface_usd.__file__).resolve().parent / "data" / "models"
 
 
 def face_config(model: str | None) -> dict | None:
-    """The face model's config (``n_vertices``, ``fps``, ...) for a model folder or checkpoint.
+    """The face model's JSON config (``architecture.n_vertices``, ``fps``, ...) for a model folder
+    or checkpoint, as written (not upgraded: the keys read here are the same in every version).
 
     None when the source holds no face model (a head-only checkpoint).
     """

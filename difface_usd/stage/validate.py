@@ -61,9 +61,10 @@ def _topology(target: Target, model: str | None) -> list[Problem]:
         return [Problem("warning", target.face.path, f"topology not checked: {exc}", "difface:Topology")]
     if config is None:
         return []
-    if int(config["n_vertices"]) != len(target.face.rest):
+    expected = int(config["architecture"]["n_vertices"])
+    if expected != len(target.face.rest):
         return [Problem("error", target.face.path, f"mesh has {len(target.face.rest)} points, the face model "
-                        f"expects {config['n_vertices']}", "difface:Topology")]
+                        f"expects {expected}", "difface:Topology")]
     return []
 
 
