@@ -117,11 +117,11 @@ def test_synth_failure_leaves_nothing(tmp_path, tiny_model):
 
 def test_demo_on_the_default_head(tmp_path):
     """`difface demo` end to end (no render): needs a model of the default head's size, trained here."""
-    from difface_cli.commands.demo import demo_audio
+    from difface_usd.shipped import DEMO_AUDIO
     from difface_usd.engine.training import TrainConfig, train
     from helpers_engine import make_dataset
 
-    if not demo_audio().is_file():
+    if not DEMO_AUDIO.is_file():
         pytest.skip("the bundled demo clip is not in this checkout")
     head = default_head()
     clips = make_dataset(n_clips=3, n_vertices=len(head.points), seconds=1.5, template=head.points)

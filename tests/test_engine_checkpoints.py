@@ -125,3 +125,9 @@ def test_unsupported_settings_are_refused_naming_the_file(tmp_path, change, mess
     with pytest.raises(ModelError, match="face.safetensors") as err:
         load_model(tmp_path / "face")
     assert message in str(err.value)
+
+
+def test_the_engine_default_models_are_the_shipped_ones():
+    from difface_usd.shipped import SHIPPED_MODELS
+
+    assert api.DEFAULT_MODEL_DIR == SHIPPED_MODELS   # one folder; the stage side reads it without torch

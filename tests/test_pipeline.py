@@ -7,7 +7,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom
 
 from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
-from helpers_usd import composed_points, digest_files, tiny_shot
+from helpers_usd import composed_points, digest_files, tiny_shot, write_wav
 
 
 def _process(shot, model, **kw):
@@ -382,3 +382,16 @@ def test_authored_output_layer_anchored_to_its_layer(tmp_path, tiny_model):
     (tmp_path / "results").mkdir()
     summary = _process(shot, tiny_model)
     assert summary.output == str(tmp_path / "results" / "take1.usdc") and os.path.isfile(summary.output)
+
+
+def test_synth_shot_refuses_a_taken_name_or_a_foreign_suffix_writing_nothing(tmp_path):
+    from difface_usd.synth import synth_shot
+
+    wav = write_wav(tmp_path / "line.wav", 1.0)
+    (tmp_path / "take.difface.usdc").write_bytes(b"")   # any of the three files it would write
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match="take.difface.usdc: exists"):
+        synth_shot(wav, tmp_path / "take.usda")
+    with pytest.raises(OutputError, match="must be a .usdc, .usda, .usd file"):
+        synth_shot(wav, tmp_path / "take.txt")
+    assert digest_files(tmp_path) == before

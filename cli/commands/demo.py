@@ -8,15 +8,8 @@ from pathlib import Path
 import click
 
 from difface_cli.commands.process import step_progress
-from difface_cli.commands.synth import synth_shot
 
 DEMO_SAMPLES = 3
-
-
-def demo_audio() -> Path:
-    import difface_usd
-
-    return Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
 
 
 def _render(shot: Path, out: Path, quiet: bool) -> dict | None:
@@ -42,8 +35,10 @@ def _render(shot: Path, out: Path, quiet: bool) -> dict | None:
 def command(out_dir, model, no_render, force, as_json):
     """Synthesize, process and render the bundled clip with three samples."""
     from difface_usd.errors import AudioError
+    from difface_usd.shipped import DEMO_AUDIO as audio
+    from difface_usd.stage.shot import head_asset_path
+    from difface_usd.synth import synth_shot
 
-    audio = demo_audio()
     if not audio.is_file():
         raise AudioError(f"{audio}: the bundled demo clip is missing from this install")
     out = Path(out_dir).absolute()
@@ -53,7 +48,7 @@ def command(out_dir, model, no_render, force, as_json):
         summary = synth_shot(str(audio), str(out / "shot.usda"), model=model, samples=DEMO_SAMPLES, force=force,
                              progress=progress)
     preview = None if no_render else _render(out / "shot.usda", out / "preview", as_json)
-    report = {"shot": str(out / "shot.usda"), "headAsset": str(out / "shot.head.usda"), "audio": str(audio),
+    report = {"shot": str(out / "shot.usda"), "headAsset": str(head_asset_path(out / "shot.usda")), "audio": str(audio),
               "process": summary.as_dict(), "preview": preview, "seconds": round(time.perf_counter() - started, 3)}
     if as_json:
         click.echo(json.dumps(report, indent=2, sort_keys=True))

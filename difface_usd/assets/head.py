@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from difface_usd.errors import DifaceError
-
-DEFAULT_HEAD_PATH = Path(__file__).resolve().parent.parent / "data" / "default_head.npz"
+from difface_usd.shipped import DEFAULT_HEAD_PATH
 
 
 class HeadAssetError(DifaceError):

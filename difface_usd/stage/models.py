@@ -4,10 +4,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import difface_usd
 from difface_usd.errors import ModelError
-
-SHIPPED_MODELS = Path(difface_usd.__file__).resolve().parent / "data" / "models"
+from difface_usd.shipped import SHIPPED_MODELS
 
 
 def face_config(model: str | None) -> dict | None:

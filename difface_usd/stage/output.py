@@ -36,13 +36,21 @@ def n_vertices(target: Target) -> int | None:
     return len(target.face.rest) if target.face is not None else None
 
 
+def result_layer_path(shot: str | os.PathLike, edits: list[str] = ()) -> Path:
+    """Beside the shot: ``SHOT.difface.usdc``, or ``SHOT.difface.<edit>_<edit>.usdc`` for a layer
+    that applies edits (sorted names)."""
+    shot = Path(shot)
+    return shot.with_name(f"{shot.stem}.difface.{'_'.join(sorted(edits))}.usdc" if edits else
+                          f"{shot.stem}.difface.usdc")
+
+
 def default_output(stage: Usd.Stage, targets: list[Target]) -> str:
     root = Path(stage.GetRootLayer().realPath)
-    base = root.with_name(f"{root.stem}.difface.usdc")
+    base = result_layer_path(root)
     applied = applied_edits(stage, exclude=str(base))
-    pending = sorted({e.name for t in targets
-                      for e in read_edits(target_prim_objects(stage, t), t.shot, n_vertices(t), applied)})
-    return str(base if not pending else root.with_name(f"{root.stem}.difface.{'_'.join(pending)}.usdc"))
+    pending = {e.name for t in targets
+               for e in read_edits(target_prim_objects(stage, t), t.shot, n_vertices(t), applied)}
+    return str(result_layer_path(root, sorted(pending)))
 
 
 def choose_output(stage: Usd.Stage, targets: list[Target], output: str | None) -> str:

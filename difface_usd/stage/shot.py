@@ -23,6 +23,12 @@ AUDIO_PATH = "/Shot/Audio"
 HEAD_PATH = "/Shot/Head"
 
 
+def head_asset_path(shot_path: str | os.PathLike) -> Path:
+    """Where a new shot's own head asset goes: ``SHOT.head.usda`` beside it."""
+    shot_path = Path(shot_path)
+    return shot_path.with_name(f"{shot_path.stem}.head.usda")
+
+
 def _new_stage(path: Path) -> Usd.Stage:
     stage = Usd.Stage.Open(Sdf.Layer.CreateAnonymous(path.name))
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
