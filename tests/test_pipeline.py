@@ -144,15 +144,29 @@ def test_unconditional_without_audio(tmp_path, tiny_model):
     assert summary.frames["/Shot/Head/Face"]["count"] == 25 and np.all(np.isfinite(points))
 
 
+def _samples(layer: Sdf.Layer, path: str) -> tuple[list[float], np.ndarray]:
+    times = layer.ListTimeSamplesForPath(path)
+    values = [layer.QueryTimeSample(path, t) for t in times]
+    if values and isinstance(values[0], Gf.Quatf):
+        values = [[q.GetReal(), *q.GetImaginary()] for q in values]
+    return list(times), np.asarray(values, np.float32)
+
+
 def test_same_seed_bit_identical(tmp_path, tiny_model):
+    """Two runs with one seed write the same animation, time sample for time sample; another seed
+    writes another (so the comparison can see a difference)."""
+    from difface_usd.stage.names import ORIENT_OP
+
     shot = tiny_shot(tmp_path, tcps=48)
-    a = _process(shot, tiny_model, output=str(tmp_path / "a.usdc"))
-    b = _process(shot, tiny_model, output=str(tmp_path / "b.usdc"))
-    assert (tmp_path / "a.usdc").read_bytes() != b""
-    la, lb = Sdf.Layer.FindOrOpen(a.output), Sdf.Layer.FindOrOpen(b.output)
-    path = "/Shot/Head/Face.points"
-    for t in la.ListTimeSamplesForPath(path):
-        np.testing.assert_array_equal(np.asarray(la.QueryTimeSample(path, t)), np.asarray(lb.QueryTimeSample(path, t)))
+    runs = {name: _process(shot, tiny_model, output=str(tmp_path / f"{name}.usdc"), seed=seed)
+            for name, seed in (("a", 5), ("b", 5), ("c", 6))}
+    layers = {name: Sdf.Layer.FindOrOpen(run.output) for name, run in runs.items()}
+    n_frames = runs["a"].frames["/Shot/Head/Face"]["count"]
+    for path in ("/Shot/Head/Face.points", f"/Shot/Head.{ORIENT_OP}"):
+        (ta, a), (tb, b), (tc, c) = (_samples(layers[n], path) for n in "abc")
+        assert len(ta) == n_frames > 0 and ta == tb == tc, path
+        assert a.tobytes() == b.tobytes(), path
+        assert not np.array_equal(a, c), path
 
 
 def _break_audio(folder):

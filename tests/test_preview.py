@@ -17,6 +17,7 @@ from hydra_preview.exr import read_exr
 from hydra_preview.review import probe_movie
 from hydra_preview.sample_stage import build_sample_stage
 from hydra_preview.scene import Shot, auto_camera, fan_triangulate
+from hydra_preview.shading import vertex_normals
 
 RES = (128, 128)
 JAW = [0.0, 1.0, 0.0, 1.0, 0.5, 0.0]   # frames 1..6: closed, open, closed, ...
@@ -60,9 +61,28 @@ def _pixel_of(point, shot_path, frames):
     return int(xy[0, 1]), int(xy[0, 0]), float(depth[0])
 
 
-def test_fan_triangulation_and_left_handed_winding():
-    tris = fan_triangulate(np.array([4, 3, 5]), np.arange(12))
-    assert tris.tolist() == [[0, 1, 2], [0, 2, 3], [4, 5, 6], [7, 8, 9], [7, 9, 10], [7, 10, 11]]
+def test_fan_triangulation_keeps_the_polygon_order():
+    tris = fan_triangulate(np.array([4, 3, 2, 5]), np.arange(14))   # the 2-vertex face is dropped
+    assert tris.tolist() == [[0, 1, 2], [0, 2, 3], [4, 5, 6], [9, 10, 11], [9, 11, 12], [9, 12, 13]]
+
+
+def test_left_handed_meshes_are_drawn_with_reversed_winding(tmp_path):
+    """The same quad, counter-clockwise seen from +Z: rightHanded faces +Z, leftHanded -Z."""
+    path = tmp_path / "winding.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    for name, orientation in (("/Right", UsdGeom.Tokens.rightHanded), ("/Left", UsdGeom.Tokens.leftHanded)):
+        mesh = UsdGeom.Mesh.Define(stage, name)
+        mesh.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
+        mesh.CreateFaceVertexCountsAttr([4])
+        mesh.CreateFaceVertexIndicesAttr([0, 1, 2, 3])
+        mesh.CreateOrientationAttr(orientation)
+    stage.GetRootLayer().Save()
+    drawn = {m.path: m for m in Shot(path).meshes(0)}
+    assert drawn["/Right"].triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert drawn["/Left"].triangles.tolist() == [[2, 1, 0], [3, 2, 0]]
+    for name, z in (("/Right", 1.0), ("/Left", -1.0)):
+        normals = vertex_normals(drawn[name].points, drawn[name].triangles)
+        np.testing.assert_allclose(normals, np.tile([0.0, 0.0, z], (4, 1)), atol=1e-6)
 
 
 def test_traversal_prunes_invisible_and_proxy_keeps_instance_proxies(shot):
