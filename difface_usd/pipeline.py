@@ -19,7 +19,8 @@ from difface_usd.errors import OutputError, StageError, TopologyError
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
-from difface_usd.stage.layers import attach_sublayer, check_attachable, read_provenance, shadowing_opinions
+from difface_usd.stage.layers import (attach_sublayer, check_attachable, engine_record, read_provenance,
+                                      shadowing_opinions)
 from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
@@ -281,7 +282,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
             report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
             result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
             results.append(result)
-            engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
+            engine[driver] = {"prims": plan.target.prims, "engine": engine_record(engine_prov)}
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),

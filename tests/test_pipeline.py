@@ -10,6 +10,20 @@ from difface_usd.pipeline import process_stage
 from helpers_usd import composed_points, digest_files, tiny_shot, write_wav
 
 
+def assert_camel_case_with_one_audio_hash(record) -> None:
+    """Every key of a result layer's provenance is camelCase, and the audio hash is stored once."""
+    keys, stack = [], [record]
+    while stack:
+        node = stack.pop()
+        for key, value in dict(node).items():
+            keys.append(key)
+            if hasattr(value, "items"):
+                stack.append(value)
+    targets = set(dict(record["targets"]))
+    assert not [k for k in keys if "_" in k and k not in targets], keys
+    assert sum("audio" in k.lower() and ("hash" in k.lower() or "sha" in k.lower()) for k in keys) == 1, keys
+
+
 def _process(shot, model, **kw):
     return process_stage(shot, model=str(model), **kw)
 
@@ -42,6 +56,7 @@ def test_result_lands_on_stage_frames_and_covers_audio(tmp_path, tiny_model, tcp
     prov = dict(result.customLayerData["difface"])
     for key in ("toolVersion", "modelHash", "seed", "sampler", "steps", "guidance", "audioHash", "requestHash"):
         assert key in prov
+    assert_camel_case_with_one_audio_hash(prov)
     assert summary.attach_hint and summary.attached_to is None
 
 

@@ -308,7 +308,7 @@ class _Start:
 
     cfg: TrainConfig
     model: Denoiser
-    encoder: object               # an audio.AudioEncoder
+    audio_encoder: object         # an audio.AudioEncoder (speech features; not the denoiser's W_e)
     norm: dict
     styles: list[str]
     extra: dict[str, torch.Tensor]   # tensors saved beside the model (template, bounds)
@@ -325,7 +325,7 @@ def _fresh(cfg: TrainConfig, train_clips: Sequence[Clip]) -> _Start:
     with torch.random.fork_rng():
         torch.manual_seed(cfg.seed)
         model, norm, extra = _build(cfg, train_clips, encoder.feature_dim, styles)
-    return _Start(cfg=cfg, model=model, encoder=encoder, norm=norm, styles=styles, extra=extra)
+    return _Start(cfg=cfg, model=model, audio_encoder=encoder, norm=norm, styles=styles, extra=extra)
 
 
 def _fine_tune(cfg: TrainConfig, fps: float) -> _Start:
@@ -348,12 +348,12 @@ def _fine_tune(cfg: TrainConfig, fps: float) -> _Start:
         for name, p in model.named_parameters():
             p.requires_grad_(name.startswith(("style.", "decoder.")))
     encoder = get_encoder(base["audio_encoder"]["name"], **base["audio_encoder"]["config"])
-    return _Start(cfg=cfg, model=model, encoder=encoder, norm=base["normalisation"], styles=styles, extra=extra,
+    return _Start(cfg=cfg, model=model, audio_encoder=encoder, norm=base["normalisation"], styles=styles, extra=extra,
                   base=base, fixed_style=fixed_style)
 
 
 def _prepare(start: _Start, clips: Sequence[Clip]) -> list[PreparedClip]:
-    return prepare_clips(clips, start.cfg.part, start.encoder, start.norm, start.styles,
+    return prepare_clips(clips, start.cfg.part, start.audio_encoder, start.norm, start.styles,
                          closure_weight=start.cfg.closure_weight, fixed_style=start.fixed_style,
                          n_vertices=getattr(start.model, "n_vertices", None))
 
@@ -364,7 +364,7 @@ def _checkpoint_config(start: _Start, *, fps: float, step: int, val_loss: float 
     cfg = start.cfg
     config = {
         "part": cfg.part, "fps": fps, "tool_version": __version__,
-        "audio_encoder": {"name": start.encoder.name, "config": start.encoder.config()},
+        "audio_encoder": {"name": start.audio_encoder.name, "config": start.audio_encoder.config()},
         "normalisation": start.norm, "styles": start.styles,
         "diffusion": NoiseSchedule(cfg.diffusion_steps).config(),
         "defaults": {"sampler": cfg.sampler, "steps": min(cfg.sample_steps, cfg.diffusion_steps),

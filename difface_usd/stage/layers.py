@@ -31,6 +31,19 @@ def provenance(layer: Sdf.Layer) -> dict | None:
     return dict(data) if data is not None else None
 
 
+def engine_record(engine_provenance: dict) -> dict:
+    """The engine's provenance (``Synthesis.provenance``) as a result layer stores it: camelCase
+    keys like every other key of the layer's record, and without the engine's hash of the decoded
+    samples (the record's ``audioHash`` identifies the audio, once)."""
+    return {_camel(k): engine_record(v) if isinstance(v, dict) else v
+            for k, v in engine_provenance.items() if k != "audio_sha256"}
+
+
+def _camel(key: str) -> str:
+    head, *rest = key.split("_")
+    return head + "".join(word[:1].upper() + word[1:] for word in rest)
+
+
 def read_provenance(path: str | os.PathLike) -> dict | None:
     if not os.path.isfile(path):
         return None
