@@ -56,13 +56,13 @@ def breakdown(stage: Path, backend: str, size: int, out: Path, frames: int = 24)
     from hydra_preview.exr import frame_path, write_exr
     from hydra_preview.preview import _make_renderer, resolve_backend
     from hydra_preview.review import display_image, write_image
-    from hydra_preview.scene import Shot, auto_camera
+    from hydra_preview.scene import PreviewShot, auto_camera
 
     used, _ = resolve_backend(backend)
     if used != backend:
         return
     out.mkdir(exist_ok=True)
-    shot = Shot(stage)
+    shot = PreviewShot(stage)
     first = shot.frame_range()[0]
     camera = auto_camera([shot], list(range(first, first + frames)), 1.0)
     renderer = _make_renderer(backend, size, size)
@@ -91,13 +91,13 @@ def agreement(stage: Path, size: int) -> None:
     import numpy as np
 
     from hydra_preview.raster import RasterRenderer
-    from hydra_preview.scene import Shot, auto_camera
+    from hydra_preview.scene import PreviewShot, auto_camera
     from hydra_preview.vtk_backend import VtkRenderer, vtk_probe
 
     if vtk_probe() != "ok":
         print("backend agreement: VTK unavailable here")
         return
-    shot = Shot(stage)
+    shot = PreviewShot(stage)
     frames = list(range(shot.frame_range()[0], shot.frame_range()[1] + 1))
     camera = auto_camera([shot], frames, 1.0)
     frame = frames[len(frames) // 4]

@@ -24,7 +24,7 @@ from difface_usd.stage.names import VARIANT_SET as SAMPLES_VARIANT_SET  # the re
 from .camera import ViewCamera
 from .exr import frame_path, write_exr
 from .review import contact_sheet, display_image, encode_movie, pick_evenly, write_image
-from .scene import Shot, auto_camera
+from .scene import PreviewShot, auto_camera
 
 BACKENDS = ("auto", "vtk", "raster")
 CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
@@ -81,7 +81,7 @@ class WrittenFrame(NamedTuple):
     ended: float                       # ... and when both its files were written
 
 
-def parse_frames(frames, shot: Shot) -> list[int]:
+def parse_frames(frames, shot: PreviewShot) -> list[int]:
     """None -> the stage's range; (a, b) or "A:B" -> a..b inclusive, inside the stage's range."""
     first, last = shot.frame_range()
     if frames is None:
@@ -98,7 +98,7 @@ def parse_frames(frames, shot: Shot) -> list[int]:
     return list(range(a, b + 1))
 
 
-def variant_selections(shot: Shot, variants: str) -> list[tuple[tuple, str]]:
+def variant_selections(shot: PreviewShot, variants: str) -> list[tuple[tuple, str]]:
     """[(selection, label)]: the selected variant only, or every variant of one variant set.
     `variants` is "selected", "all" (the diffaceSample set, else the stage's only variant set)
     or "/Prim{set}" to name the set."""
@@ -153,7 +153,7 @@ def _render_job(job: _Job) -> list[WrittenFrame]:
     shots = _WORKER_STATE.setdefault("shots", {})
     key = (job.stage_path, job.selection)
     if key not in shots:
-        shots[key] = Shot(job.stage_path, dict(job.selection))
+        shots[key] = PreviewShot(job.stage_path, dict(job.selection))
     shot = shots[key]
     renderer_key = (job.backend, job.resolution)
     if _WORKER_STATE.get("renderer_key") != renderer_key:
@@ -296,13 +296,13 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     width, height = (int(v) for v in resolution)
     if width < 8 or height < 8:
         raise DifaceError(f"resolution {width}x{height} is too small (8x8 at least)")
-    shot = Shot(stage_path)
+    shot = PreviewShot(stage_path)
     frame_list = parse_frames(frames, shot)
     selections = variant_selections(shot, variants)
     used, fallback = resolve_backend(backend)
 
     # One automatic framing for the whole shot and every variant, so frames and samples line up.
-    shots = {sel: (shot if not sel else Shot(stage_path, dict(sel))) for sel, _ in selections}
+    shots = {sel: (shot if not sel else PreviewShot(stage_path, dict(sel))) for sel, _ in selections}
     if camera:
         view = shot.usd_camera(camera, frame_list[0], width / height)   # checks the prim up front
     else:

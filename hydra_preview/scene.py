@@ -1,6 +1,6 @@
 """Reading the composed stage with USD's own rules: what is drawn at a time code, and where.
 
-Only `pxr` and numpy here. A `Shot` wraps one opened stage (with a variant selection held in
+Only `pxr` and numpy here. A `PreviewShot` wraps one opened stage (with a variant selection held in
 its session layer, so no layer on disk is ever touched) and answers, per time code, the list of
 `DrawMesh` to draw, each already in world space.
 """
@@ -90,7 +90,7 @@ def drawable_prims(stage: Usd.Stage, time: Usd.TimeCode):
             yield prim
 
 
-class Shot:
+class PreviewShot:
     """One composed stage opened for rendering, optionally with variant selections applied in
     its session layer (in memory only)."""
 
@@ -245,7 +245,10 @@ class Shot:
         return json.dumps(records, sort_keys=True, default=str)
 
 
-def auto_camera(shots: list[Shot], frames, aspect: float) -> ViewCamera:
+Shot = PreviewShot   # the former name, kept for code written against it
+
+
+def auto_camera(shots: list[PreviewShot], frames, aspect: float) -> ViewCamera:
     """The automatic framing of everything drawn over `frames` in all `shots` (the variants of
     one stage), fixed for the whole shot so frames and samples line up."""
     boxes = [shot.bounds(frames) for shot in shots]

@@ -16,7 +16,7 @@ from hydra_preview import render
 from hydra_preview.exr import read_exr
 from hydra_preview.review import probe_movie
 from hydra_preview.sample_stage import build_sample_stage
-from hydra_preview.scene import Shot, auto_camera, fan_triangulate
+from hydra_preview.scene import PreviewShot, auto_camera, fan_triangulate
 from hydra_preview.shading import vertex_normals
 
 RES = (128, 128)
@@ -56,7 +56,7 @@ def shot(tmp_path_factory):
 
 
 def _pixel_of(point, shot_path, frames):
-    cam = auto_camera([Shot(shot_path)], frames, RES[0] / RES[1])
+    cam = auto_camera([PreviewShot(shot_path)], frames, RES[0] / RES[1])
     xy, depth = cam.to_pixels(cam.to_view(np.asarray(point, np.float64)[None]), *RES)
     return int(xy[0, 1]), int(xy[0, 0]), float(depth[0])
 
@@ -77,7 +77,7 @@ def test_left_handed_meshes_are_drawn_with_reversed_winding(tmp_path):
         mesh.CreateFaceVertexIndicesAttr([0, 1, 2, 3])
         mesh.CreateOrientationAttr(orientation)
     stage.GetRootLayer().Save()
-    drawn = {m.path: m for m in Shot(path).meshes(0)}
+    drawn = {m.path: m for m in PreviewShot(path).meshes(0)}
     assert drawn["/Right"].triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
     assert drawn["/Left"].triangles.tolist() == [[2, 1, 0], [3, 2, 0]]
     for name, z in (("/Right", 1.0), ("/Left", -1.0)):
@@ -87,7 +87,7 @@ def test_left_handed_meshes_are_drawn_with_reversed_winding(tmp_path):
 
 def test_traversal_prunes_invisible_and_proxy_keeps_instance_proxies(shot):
     path, _ = shot
-    drawn = {m.path for m in Shot(path).meshes(1)}
+    drawn = {m.path for m in PreviewShot(path).meshes(1)}
     assert drawn == {"/Head/Face", "/Marker/Geo"}
 
 
@@ -317,7 +317,7 @@ def test_display_color_interpolations_become_vertex_colours(tmp_path, interpolat
     cube = _cube(stage, "/Cube", (0, 0, 0), 1.0)
     cube.CreateDisplayColorPrimvar(interpolation).Set(values)
     stage.GetRootLayer().Save()
-    (mesh,) = Shot(path).meshes(0)
+    (mesh,) = PreviewShot(path).meshes(0)
     assert len(mesh.triangles) == 12                       # 6 quads, fan-triangulated
     assert np.allclose(mesh.colors[0], expected_vertex0)   # vertex 0 touches faces 0, 2 and 4
 

@@ -10,7 +10,7 @@ from difface_usd.stage.audio import read_shot_audio
 from difface_usd.stage.edits import read_edits
 from difface_usd.stage.request import find_targets
 from difface_usd.stage.rotation import axis_angle_to_quat, quat_to_axis_angle
-from difface_usd.stage.timing import Shot, resample_frames, shot_for_duration
+from difface_usd.stage.timing import ShotTiming, resample_frames, shot_for_duration
 from difface_usd.stage.writer import TargetResult, build_result_layer, write_result_layer
 from helpers_usd import digest_files, tiny_shot, write_wav
 
@@ -25,7 +25,7 @@ def test_audio_placed_with_start_and_media_offset(tmp_path):
     audio = _audio(shot)
     assert audio.start == 1001 and audio.media_offset == 0.5
     assert audio.duration == pytest.approx(1.5)
-    assert shot_for_duration(audio.start, audio.duration, 24) == Shot(1001.0, 36, 24.0)
+    assert shot_for_duration(audio.start, audio.duration, 24) == ShotTiming(1001.0, 36, 24.0)
 
 
 def test_audio_anchored_to_authoring_layer_through_layer_offset(tmp_path):
@@ -97,7 +97,7 @@ def test_face_pairs_with_head_above_it(tmp_path):
 def test_unconditional_target_uses_stage_range(tmp_path):
     stage = Usd.Stage.Open(str(tiny_shot(tmp_path, audio=False, tcps=30, start=10, seconds=1.0)))
     (target,) = find_targets(stage)
-    assert target.audio is None and target.shot == Shot(10.0, 30, 30.0)
+    assert target.audio is None and target.shot == ShotTiming(10.0, 30, 30.0)
 
 
 def test_keyframe_outside_shot_names_prim(tmp_path):
@@ -127,7 +127,7 @@ def test_rotation_round_trip():
 def _result(samples=2, n=5, start=1001.0):
     rng = np.random.default_rng(3)
     quats = axis_angle_to_quat(rng.normal(scale=0.1, size=(samples, n, 3))).astype(np.float32)
-    return TargetResult(Shot(start, n, 30.0), "/Shot/Head/Face", rng.normal(size=(samples, n, 6, 3)).astype(np.float32),
+    return TargetResult(ShotTiming(start, n, 30.0), "/Shot/Head/Face", rng.normal(size=(samples, n, 6, 3)).astype(np.float32),
                         "/Shot/Head", quats, np.array([0, 1, 0], np.float32), ["xformOp:translate"])
 
 

@@ -10,10 +10,10 @@ import numpy as np
 
 from difface_usd.stage.edits import PartPlan
 from difface_usd.stage.rotation import axis_angle_to_quat, quat_to_axis_angle
-from difface_usd.stage.timing import Shot, model_frames_touching, resample_frames, resample_rotations
+from difface_usd.stage.timing import ShotTiming, model_frames_touching, resample_frames, resample_rotations
 
 
-def _known(plan: PartPlan, shot: Shot, fps: float, n_model: int, resampled: np.ndarray,
+def _known(plan: PartPlan, shot: ShotTiming, fps: float, n_model: int, resampled: np.ndarray,
            to_model) -> tuple[np.ndarray, np.ndarray]:
     mask = ~model_frames_touching(plan.regenerate, shot.tcps, fps, n_model)
     values = resampled
@@ -24,14 +24,14 @@ def _known(plan: PartPlan, shot: Shot, fps: float, n_model: int, resampled: np.n
     return values, mask
 
 
-def face_known(plan: PartPlan, shot: Shot, fps: float, n_model: int, rest: np.ndarray):
+def face_known(plan: PartPlan, shot: ShotTiming, fps: float, n_model: int, rest: np.ndarray):
     """(values [F, V, 3], mask [F]) for ``Edits.face_values``/``face_mask``."""
     current = plan.current if plan.current is not None else np.broadcast_to(rest, (shot.n_frames, *rest.shape))
     resampled = resample_frames(current, shot.tcps, fps, n_model).astype(np.float32)
     return _known(plan, shot, fps, n_model, resampled=resampled, to_model=lambda v: v)
 
 
-def head_known(plan: PartPlan, shot: Shot, fps: float, n_model: int):
+def head_known(plan: PartPlan, shot: ShotTiming, fps: float, n_model: int):
     """(values [F, 3] axis-angle, mask [F]) for ``Edits.head_values``/``head_mask``."""
     if plan.current is None:
         resampled = np.zeros((n_model, 3), np.float32)
@@ -54,12 +54,12 @@ def paste(result: np.ndarray, plan: PartPlan | None) -> np.ndarray:
     return out
 
 
-def face_on_stage(face: np.ndarray, fps: float, shot: Shot) -> np.ndarray:
+def face_on_stage(face: np.ndarray, fps: float, shot: ShotTiming) -> np.ndarray:
     """Engine face output ``[S, F, V, 3]`` resampled onto the shot's frames."""
     return np.stack([resample_frames(s, fps, shot.tcps, shot.n_frames) for s in face]).astype(np.float32)
 
 
-def head_on_stage(head: np.ndarray, fps: float, shot: Shot) -> np.ndarray:
+def head_on_stage(head: np.ndarray, fps: float, shot: ShotTiming) -> np.ndarray:
     """Engine head output ``[S, F, 3]`` axis-angle as quaternions ``[S, N, 4]`` on the shot's frames."""
     return np.stack([resample_rotations(axis_angle_to_quat(s), fps, shot.tcps, shot.n_frames)
                      for s in head]).astype(np.float32)

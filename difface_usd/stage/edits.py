@@ -15,7 +15,7 @@ from pxr import Usd
 
 from difface_usd.errors import EditError
 from difface_usd.stage import names
-from difface_usd.stage.timing import Shot
+from difface_usd.stage.timing import ShotTiming
 
 
 @dataclass
@@ -45,7 +45,7 @@ def edit_names(prim: Usd.Prim) -> list[str]:
     return [s[len(prefix):] for s in prim.GetAppliedSchemas() if s.startswith(prefix)]
 
 
-def _keys(prim: Usd.Prim, attr_name: str, shot: Shot, convert) -> dict[int, np.ndarray]:
+def _keys(prim: Usd.Prim, attr_name: str, shot: ShotTiming, convert) -> dict[int, np.ndarray]:
     attr = prim.GetAttribute(attr_name)
     keys = {}
     if not attr:
@@ -63,7 +63,7 @@ def _quat(value) -> np.ndarray:
     return np.array([value.GetReal(), *value.GetImaginary()], dtype=np.float32)
 
 
-def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> Edit | None:
+def read_edit(prim: Usd.Prim, name: str, shot: ShotTiming, n_vertices: int | None) -> Edit | None:
     """The edit ``name`` on ``prim``, or None when disabled."""
     attr = lambda prop: prim.GetAttribute(names.edit_attr(name, prop))  # noqa: E731
     if not attr("enabled").Get():
@@ -86,7 +86,7 @@ def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> 
     return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys=face_keys, head_keys=head_keys)
 
 
-def read_edits(prims: list[Usd.Prim], shot: Shot, n_vertices: int | None, applied: set[str]) -> list[Edit]:
+def read_edits(prims: list[Usd.Prim], shot: ShotTiming, n_vertices: int | None, applied: set[str]) -> list[Edit]:
     """Enabled edits on ``prims`` that no result layer in the stack has applied yet."""
     edits = []
     for prim in prims:
@@ -106,7 +106,7 @@ class PartPlan:
     current: np.ndarray | None                  # [N, ...] the composed animation to keep, None = none
 
 
-def plan_part(edits: list[Edit], part: str, shot: Shot, current: np.ndarray | None) -> PartPlan | None:
+def plan_part(edits: list[Edit], part: str, shot: ShotTiming, current: np.ndarray | None) -> PartPlan | None:
     """Combine the edits that touch ``part``. A part no edit touches is kept as it is (None when
     there is nothing to keep: then it is sampled in full)."""
     relevant = [e for e in edits if e.regenerates(part) or (e.face_keys if part == "face" else e.head_keys)]

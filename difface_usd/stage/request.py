@@ -13,7 +13,7 @@ from pxr import Sdf, Usd, UsdGeom
 from difface_usd.errors import ModelError, StageError, TopologyError
 from difface_usd.stage import LATE_REGISTRATION, names, schemas_registered
 from difface_usd.stage.audio import ShotAudio, anchored_asset_path, read_shot_audio, spatial_audio
-from difface_usd.stage.timing import Shot, shot_for_duration
+from difface_usd.stage.timing import ShotTiming, shot_for_duration
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class HeadInput:
 class Target:
     driver: str                   # the prim whose settings drive the synthesis
     settings: Settings
-    shot: Shot
+    shot: ShotTiming
     face: FaceInput | None = None
     head: HeadInput | None = None
     audio: ShotAudio | None = None
@@ -162,7 +162,7 @@ def target_prims(faces: list[Usd.Prim], heads: list[Usd.Prim]) -> list[tuple[Usd
     return pairs + [(None, h) for h in heads if h.GetPath() not in paired]
 
 
-def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
+def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> ShotTiming:
     tcps = stage.GetTimeCodesPerSecond()
     if audio is not None:
         return shot_for_duration(audio.start, audio.duration, tcps)
@@ -170,7 +170,7 @@ def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
         raise StageError(f"{stage.GetRootLayer().identifier}: {driver.GetPath()} has no audio, and the stage "
                          "has no startTimeCode/endTimeCode to sample over")
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    return Shot(float(start), int(round(end - start)) + 1, tcps)
+    return ShotTiming(float(start), int(round(end - start)) + 1, tcps)
 
 
 def read_target(stage: Usd.Stage, driver: Usd.Prim, face: Usd.Prim | None, head: Usd.Prim | None,

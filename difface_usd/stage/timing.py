@@ -14,7 +14,7 @@ from difface_usd.stage.rotation import nlerp
 
 
 @dataclass(frozen=True)
-class Shot:
+class ShotTiming:
     """The frames a result covers: ``n_frames`` stage frames from time code ``start``."""
 
     start: float
@@ -40,9 +40,12 @@ class Shot:
         return int(round(self.n_frames / self.tcps * fps))
 
 
-def shot_for_duration(start: float, seconds: float, tcps: float) -> Shot:
+Shot = ShotTiming   # the former name, kept for code written against it
+
+
+def shot_for_duration(start: float, seconds: float, tcps: float) -> ShotTiming:
     """The stage frames covering ``seconds`` of audio that starts at stage time ``start``."""
-    return Shot(float(start), int(round(seconds * tcps)), float(tcps))
+    return ShotTiming(float(start), int(round(seconds * tcps)), float(tcps))
 
 
 def _grid(n_dst: int, dst_rate: float, src_rate: float, n_src: int):

@@ -14,14 +14,14 @@ from pxr import Gf, Sdf, Vt
 
 from difface_usd.stage import names
 from difface_usd.stage.layers import atomic_export
-from difface_usd.stage.timing import Shot
+from difface_usd.stage.timing import ShotTiming
 
 
 @dataclass
 class TargetResult:
     """One target's animation on its shot's frames, one entry per sample."""
 
-    shot: Shot
+    shot: ShotTiming
     face_path: str | None = None
     points: np.ndarray | None = None      # [S, N, V, 3] float32
     head_path: str | None = None
