@@ -48,7 +48,7 @@ def cli() -> None:
 
 
 def main() -> None:
-    from difface_usd.errors import DifaceError
+    from difface_usd.errors import DiffaceError
 
     try:
         cli.main(standalone_mode=False)
@@ -58,7 +58,7 @@ def main() -> None:
     except click.ClickException as exc:
         exc.show()
         sys.exit(exc.exit_code)
-    except DifaceError as exc:
+    except DiffaceError as exc:
         click.echo(f"difface: error: {exc}", err=True)
         sys.exit(exc.exit_code)
 

@@ -18,7 +18,7 @@ from typing import NamedTuple
 import numpy as np
 import soundfile
 
-from difface_usd.errors import DifaceError, OutputError, StageError
+from difface_usd.errors import DiffaceError, OutputError, StageError
 from difface_usd.stage.names import VARIANT_SET as SAMPLES_VARIANT_SET  # the result layer's samples
 
 from .camera import ViewCamera
@@ -123,7 +123,7 @@ def variant_selections(shot: PreviewShot, variants: str) -> list[tuple[tuple, st
 def resolve_backend(backend: str) -> tuple[str, str | None]:
     """(backend to use, why VTK is not used under "auto")."""
     if backend not in BACKENDS:
-        raise DifaceError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
+        raise DiffaceError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
     if backend == "raster":
         return "raster", None
     from .vtk_backend import vtk_probe
@@ -132,7 +132,7 @@ def resolve_backend(backend: str) -> tuple[str, str | None]:
     if probe == "ok":
         return "vtk", None
     if backend == "vtk":
-        raise DifaceError(f"VTK cannot render off-screen here ({probe}); install the Mesa GL packages "
+        raise DiffaceError(f"VTK cannot render off-screen here ({probe}); install the Mesa GL packages "
                           "(libegl1 libgl1-mesa-dri or libosmesa6) or use --backend raster")
     return "raster", f"VTK unavailable: {probe}"
 
@@ -295,7 +295,7 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     started = time.perf_counter()
     width, height = (int(v) for v in resolution)
     if width < 8 or height < 8:
-        raise DifaceError(f"resolution {width}x{height} is too small (8x8 at least)")
+        raise DiffaceError(f"resolution {width}x{height} is too small (8x8 at least)")
     shot = PreviewShot(stage_path)
     frame_list = parse_frames(frames, shot)
     selections = variant_selections(shot, variants)

@@ -7,7 +7,7 @@ import pytest
 from click.testing import CliRunner
 
 from difface_usd.assets import ARKIT_NAMES, DEFAULT_HEAD_PATH, HeadAssetError, default_head, load_head_asset
-from difface_usd.errors import DifaceError, OutputError
+from difface_usd.errors import DiffaceError, OutputError
 
 needs_anny = pytest.mark.skipif(importlib.util.find_spec("anny") is None, reason="anny data not installed")
 
@@ -95,7 +95,7 @@ def test_broken_asset_file_names_the_file(tmp_path):
     bad.write_bytes(b"not a zip")
     with pytest.raises(HeadAssetError, match="broken.npz"):
         load_head_asset(bad)
-    assert issubclass(HeadAssetError, DifaceError)
+    assert issubclass(HeadAssetError, DiffaceError)
 
 
 @needs_anny

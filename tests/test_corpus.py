@@ -13,7 +13,7 @@ from difface_usd.corpus import augment
 from difface_usd.corpus.sentences import generate_sentences, vocabulary
 from difface_usd.datasets import open_dataset
 from difface_usd.datasets.corpus import CorpusDataset
-from difface_usd.errors import DatasetError, DifaceError
+from difface_usd.errors import DatasetError, DiffaceError
 
 SAMPLE = Path(__file__).parent / "data" / "corpus_sample"
 needs_tts = pytest.mark.skipif(not (shutil.which("flite") and shutil.which("sox")), reason="flite/sox not installed")
@@ -102,7 +102,7 @@ def test_loader_reads_the_committed_sample_consistently():
 def test_loader_errors_name_the_file(tmp_path):
     with pytest.raises(DatasetError, match="unknown split"):
         CorpusDataset(SAMPLE, split="nope")
-    with pytest.raises(DifaceError, match="manifest.json"):
+    with pytest.raises(DiffaceError, match="manifest.json"):
         CorpusDataset(tmp_path, split="all")
     broken = tmp_path / "broken"
     shutil.copytree(SAMPLE, broken)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from difface_usd.errors import DifaceError, OutputError, StageError
+from difface_usd.errors import DiffaceError, OutputError, StageError
 from hydra_preview import render
 from hydra_preview.exr import read_exr
 from hydra_preview.review import probe_movie
@@ -249,7 +249,7 @@ def test_auto_falls_back_to_the_rasterizer_when_vtk_cannot_render(shot, tmp_path
     monkeypatch.setenv("HYDRA_PREVIEW_VTK_PROBE", "failed: exit code 139 (simulated)")
     report = render(path, tmp_path, frames="1:1", resolution=(32, 32), backend="auto", workers=1)
     assert report.backend == "raster" and "139" in report.fallback_reason
-    with pytest.raises(DifaceError, match="VTK cannot render"):
+    with pytest.raises(DiffaceError, match="VTK cannot render"):
         render(path, tmp_path, frames="1:1", resolution=(32, 32), backend="vtk", workers=1)
 
 
@@ -301,7 +301,7 @@ def test_unreadable_stage_and_missing_audio_fail_before_any_frame(shot, tmp_path
     build_sample_stage(path, n_frames=2)
     (tmp_path / "mute.wav").unlink()
     out = tmp_path / "b"
-    with pytest.raises(DifaceError, match="mute.wav"):
+    with pytest.raises(DiffaceError, match="mute.wav"):
         render(path, out, resolution=(32, 32), backend="raster", movie=True, workers=1)
     assert not out.exists()
 

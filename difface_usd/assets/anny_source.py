@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 
 BASE_MESH = "data/mpfb2/3dobjs/base.obj"
 FACE_UNITS = "data/faceunits01/targets/faceunits"
 
 
-class AssetSourceError(DifaceError):
+class AssetSourceError(DiffaceError):
     """anny's data files are missing or unreadable."""
 
 

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 from difface_usd.shipped import DEFAULT_HEAD_PATH
 
 
-class HeadAssetError(DifaceError):
+class HeadAssetError(DiffaceError):
     """A head asset file is missing or malformed."""
 
 

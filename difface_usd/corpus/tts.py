@@ -19,10 +19,10 @@ import numpy as np
 import soundfile as sf
 
 from difface_usd.corpus.phonemes import from_arpabet, from_espeak
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 
 
-class TTSError(DifaceError):
+class TTSError(DiffaceError):
     """A TTS program is missing or failed."""
 
 

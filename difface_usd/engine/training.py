@@ -19,7 +19,7 @@ import torch
 
 from difface_usd import __version__
 from difface_usd.datasets.base import Clip
-from difface_usd.errors import DifaceError, ModelError, TopologyError
+from difface_usd.errors import DiffaceError, ModelError, TopologyError
 
 from .checkpoints import (load_model, load_tensors, model_state, model_tensors, paths_for, save_model,
                           save_tensors, sha256_array)
@@ -79,7 +79,7 @@ class PreparedClip:
 def _clip_track(clip: Clip, part: str) -> np.ndarray:
     track = clip.vertices if part == "face" else clip.head
     if track is None or clip.audio is None or clip.sample_rate is None:
-        raise DifaceError(f"clip {clip.id!r} has no audio or no {part} track")
+        raise DiffaceError(f"clip {clip.id!r} has no audio or no {part} track")
     return np.asarray(track, dtype=np.float32)
 
 
@@ -394,7 +394,7 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
     else:
         train_clips = clips   # lazy datasets stay lazy: each clip is read when it is prepared
     if not train_clips:
-        raise DifaceError("the training set is empty")
+        raise DiffaceError("the training set is empty")
     fps = float(train_clips[0].fps)
     start = _fine_tune(cfg, fps) if cfg.init else _fresh(cfg, train_clips)
     cfg, model = start.cfg, start.model

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from pxr import Usd, UsdValidation
 
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import shadowing_opinions
 from difface_usd.stage.models import face_config
@@ -57,7 +57,7 @@ def _topology(target: Target, model: str | None) -> list[Problem]:
         return []
     try:
         config = face_config(target.settings.model or model)
-    except DifaceError as exc:
+    except DiffaceError as exc:
         return [Problem("warning", target.face.path, f"topology not checked: {exc}", "difface:Topology")]
     if config is None:
         return []
@@ -77,20 +77,20 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
     root = stage.GetRootLayer()
     try:
         pairs = target_prims(faces, heads)
-    except DifaceError as exc:
+    except DiffaceError as exc:
         return problems + [Problem("error", *_split(str(exc)), "difface:Targets")]
     for face, head in pairs:
         driver = face if face is not None else head
         try:
             target = read_target(stage, driver, face, head)          # audio resolves and decodes
-        except DifaceError as exc:
+        except DiffaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Target"))
             continue
         problems += _topology(target, model)
         try:
             read_edits([p for p in (face, head) if p is not None], target.shot,
                        len(target.face.rest) if target.face else None, set())
-        except DifaceError as exc:
+        except DiffaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Edits"))
         props = ([f"{target.face.path}.points", f"{target.face.path}.extent"] if target.face else []) + \
                 ([f"{target.head.path}.xformOpOrder"] if target.head else [])
