@@ -11,6 +11,7 @@ from dataclasses import fields
 import click
 
 from difface_cli.commands.process import SAMPLERS
+from difface_usd.engine.checkpoints import PARTS
 from difface_usd.engine.training import TrainConfig   # the engine first: it sets the OpenMP policy before torch
 
 DEFAULTS = {f.name: f.default for f in fields(TrainConfig) if f.name != "part"}
@@ -51,7 +52,7 @@ def _train_bar(enabled: bool, part: str):
 
 
 @click.command(name="train", help="Train a face or head model.")
-@click.argument("part", type=click.Choice(["face", "head"]))
+@click.argument("part", type=click.Choice(PARTS))
 @click.option("--data", required=True, type=click.Path(exists=True, file_okay=False),
               help="Dataset folder: our corpus (manifest.json), VOCASet or HDTF layout.")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False),

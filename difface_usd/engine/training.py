@@ -21,7 +21,7 @@ from difface_usd import __version__
 from difface_usd.datasets.base import Clip
 from difface_usd.errors import DiffaceError, ModelError, TopologyError
 
-from .checkpoints import (load_model, load_tensors, model_state, model_tensors, paths_for, save_model,
+from .checkpoints import (PARTS, load_model, load_tensors, model_state, model_tensors, paths_for, save_model,
                           save_tensors, sha256_array)
 from .diffusion import NoiseSchedule
 from .models import Denoiser, FaceDenoiser, HeadDenoiser
@@ -56,8 +56,8 @@ class TrainConfig:
     new_style: str | None = None           # with init: add this style, train only style + decoder
 
     def __post_init__(self):
-        if self.part not in ("face", "head"):
-            raise ValueError(f"part must be 'face' or 'head', got {self.part!r}")
+        if self.part not in PARTS:
+            raise ValueError(f"part must be one of {', '.join(PARTS)}, got {self.part!r}")
         if self.window is None:
             self.window = 30 if self.part == "face" else 288
         if self.guidance is None:
