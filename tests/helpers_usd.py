@@ -6,11 +6,9 @@ The model is trained by the engine's own training code on the engine's fabricate
 from __future__ import annotations
 
 import hashlib
-import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import soundfile as sf
 
 import difface_usd.stage  # noqa: F401  registers the schemas at collection, before any test touches the registry
