@@ -34,10 +34,10 @@ def layer_sizes(points, weights, head, tcps: float, folder: Path) -> tuple[int, 
     from pxr import Gf, Vt
     from difface_usd.assets import ARKIT_NAMES
     from difface_usd.stage.skel_writer import SkelResult
-    from difface_usd.stage.timing import Shot
+    from difface_usd.stage.timing import ShotTiming
     from difface_usd.stage.writer import TargetResult, write_result_layer
 
-    shot = Shot(1.0, len(points), tcps)
+    shot = ShotTiming(1.0, len(points), tcps)
     as_points = TargetResult(shot, face_path="/Shot/Head/Face", points=points[None])
     skel = SkelResult(mesh="/Shot/Head/Face", skeleton="/Shot/Head/DiffaceSkel",
                       animation="/Shot/Head/Face/DiffaceAnimation", shape_names=ARKIT_NAMES,
@@ -78,7 +78,7 @@ def main() -> None:
     from difface_usd.assets import default_head
     from difface_usd.blendshapes import WeightSolver, fit_error
     from difface_usd.stage.constraints import face_on_stage
-    from difface_usd.stage.timing import Shot
+    from difface_usd.stage.timing import ShotTiming
 
     print(f"cores {len(os.sched_getaffinity(0))}, threads {args.threads}, load average {os.getloadavg()[0]:.2f} "
           "(the machine may be shared)")
@@ -94,7 +94,7 @@ def main() -> None:
     clock = time.perf_counter()
     solver = WeightSolver(head.basis(), head.points)
     setup_s = time.perf_counter() - clock
-    stage_points = face_on_stage(out.face, out.fps, Shot(1.0, int(round(args.seconds * args.tcps)), args.tcps))[0]
+    stage_points = face_on_stage(out.face, out.fps, ShotTiming(1.0, int(round(args.seconds * args.tcps)), args.tcps))[0]
     n = len(stage_points)
     print(f"solver setup (52x52 normal matrix over {len(solver.region)} vertices): {setup_s * 1000:.1f} ms")
     total_wall = total_cpu = 0.0

@@ -13,17 +13,18 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import soundfile
 
-from difface_usd.errors import DifaceError, OutputError, StageError
+from difface_usd.errors import DiffaceError, OutputError, StageError
 from difface_usd.stage.names import VARIANT_SET as SAMPLES_VARIANT_SET  # the result layer's samples
 
 from .camera import ViewCamera
 from .exr import frame_path, write_exr
 from .review import contact_sheet, display_image, encode_movie, pick_evenly, write_image
-from .scene import Shot, auto_camera
+from .scene import PreviewShot, auto_camera
 
 BACKENDS = ("auto", "vtk", "raster")
 CHUNK = 8                    # frames per task: big enough to amortise a task, small for balance
@@ -69,7 +70,18 @@ class _Job:
     metadata: tuple                    # ((key, value), ...) shared by every frame
 
 
-def parse_frames(frames, shot: Shot) -> list[int]:
+class WrittenFrame(NamedTuple):
+    """One frame a worker wrote."""
+    variant: str
+    frame: int
+    exr: str
+    proxy: str
+    renderer: str                      # what drew it (RenderReport.renderer)
+    began: float                       # wall clock (comparable across workers) when it started
+    ended: float                       # ... and when both its files were written
+
+
+def parse_frames(frames, shot: PreviewShot) -> list[int]:
     """None -> the stage's range; (a, b) or "A:B" -> a..b inclusive, inside the stage's range."""
     first, last = shot.frame_range()
     if frames is None:
@@ -86,7 +98,7 @@ def parse_frames(frames, shot: Shot) -> list[int]:
     return list(range(a, b + 1))
 
 
-def variant_selections(shot: Shot, variants: str) -> list[tuple[tuple, str]]:
+def variant_selections(shot: PreviewShot, variants: str) -> list[tuple[tuple, str]]:
     """[(selection, label)]: the selected variant only, or every variant of one variant set.
     `variants` is "selected", "all" (the diffaceSample set, else the stage's only variant set)
     or "/Prim{set}" to name the set."""
@@ -111,7 +123,7 @@ def variant_selections(shot: Shot, variants: str) -> list[tuple[tuple, str]]:
 def resolve_backend(backend: str) -> tuple[str, str | None]:
     """(backend to use, why VTK is not used under "auto")."""
     if backend not in BACKENDS:
-        raise DifaceError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
+        raise DiffaceError(f"unknown backend '{backend}' (choose from {', '.join(BACKENDS)})")
     if backend == "raster":
         return "raster", None
     from .vtk_backend import vtk_probe
@@ -120,7 +132,7 @@ def resolve_backend(backend: str) -> tuple[str, str | None]:
     if probe == "ok":
         return "vtk", None
     if backend == "vtk":
-        raise DifaceError(f"VTK cannot render off-screen here ({probe}); install the Mesa GL packages "
+        raise DiffaceError(f"VTK cannot render off-screen here ({probe}); install the Mesa GL packages "
                           "(libegl1 libgl1-mesa-dri or libosmesa6) or use --backend raster")
     return "raster", f"VTK unavailable: {probe}"
 
@@ -136,13 +148,12 @@ def _make_renderer(backend: str, width: int, height: int):
 _WORKER_STATE: dict = {}  # per process: opened shots by selection, and the one renderer
 
 
-def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]:
-    """Render a chunk of frames; returns (variant, frame, exr path, proxy path, renderer, wall-clock
-    start, end) per frame."""
+def _render_job(job: _Job) -> list[WrittenFrame]:
+    """Render a chunk of frames."""
     shots = _WORKER_STATE.setdefault("shots", {})
     key = (job.stage_path, job.selection)
     if key not in shots:
-        shots[key] = Shot(job.stage_path, dict(job.selection))
+        shots[key] = PreviewShot(job.stage_path, dict(job.selection))
     shot = shots[key]
     renderer_key = (job.backend, job.resolution)
     if _WORKER_STATE.get("renderer_key") != renderer_key:
@@ -165,7 +176,8 @@ def _render_job(job: _Job) -> list[tuple[str, int, str, str, str, float, float]]
         label = f"{job.variant}  {frame:04d}" if job.variant else f"{frame:04d}"
         proxy = frame_path(out_dir, job.name, frame, "jpg")
         write_image(proxy, display_image(image.rgba[..., :3], label))
-        written.append((job.variant, frame, str(exr), str(proxy), renderer.describe(), began, time.time()))
+        written.append(WrittenFrame(variant=job.variant, frame=frame, exr=str(exr), proxy=str(proxy),
+                                    renderer=renderer.describe(), began=began, ended=time.time()))
     return written
 
 
@@ -185,7 +197,7 @@ def _worker_count(workers: int | None, n_frames: int, n_jobs: int) -> int:
     return max(1, min(workers, n_jobs))
 
 
-def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
+def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[WrittenFrame]:
     total = sum(len(j.frames) for j in jobs)
     done, results = 0, []
     if workers == 1:
@@ -214,7 +226,7 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[tuple]:
     return results
 
 
-def _plan_jobs(shots: dict, selections, frame_list, stage_path, out: Path, size, view: ViewCamera,
+def _plan_jobs(shots: dict, selections, frame_list, *, stage_path, out: Path, size, view: ViewCamera,
                camera_path: str | None, backend: str) -> list[_Job]:
     """Chunks of contiguous frames for every variant, with the metadata each frame carries."""
     stem = Path(stage_path).stem
@@ -226,8 +238,9 @@ def _plan_jobs(shots: dict, selections, frame_list, stage_path, out: Path, size,
                     ("framesPerSecond", float(shot.stage.GetFramesPerSecond())))
         name = f"{stem}_{label}" if label else stem
         for i in range(0, len(frame_list), CHUNK):
-            jobs.append(_Job(str(stage_path), selection, label, name, tuple(frame_list[i:i + CHUNK]), str(out),
-                             size, view, camera_path or None, backend, metadata))
+            jobs.append(_Job(stage_path=str(stage_path), selection=selection, variant=label, name=name,
+                             frames=tuple(frame_list[i:i + CHUNK]), out_dir=str(out), resolution=size,
+                             camera=view, camera_path=camera_path or None, backend=backend, metadata=metadata))
     return jobs
 
 
@@ -282,14 +295,14 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     started = time.perf_counter()
     width, height = (int(v) for v in resolution)
     if width < 8 or height < 8:
-        raise DifaceError(f"resolution {width}x{height} is too small (8x8 at least)")
-    shot = Shot(stage_path)
+        raise DiffaceError(f"resolution {width}x{height} is too small (8x8 at least)")
+    shot = PreviewShot(stage_path)
     frame_list = parse_frames(frames, shot)
     selections = variant_selections(shot, variants)
     used, fallback = resolve_backend(backend)
 
     # One automatic framing for the whole shot and every variant, so frames and samples line up.
-    shots = {sel: (shot if not sel else Shot(stage_path, dict(sel))) for sel, _ in selections}
+    shots = {sel: (shot if not sel else PreviewShot(stage_path, dict(sel))) for sel, _ in selections}
     if camera:
         view = shot.usd_camera(camera, frame_list[0], width / height)   # checks the prim up front
     else:
@@ -297,26 +310,28 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
 
     sound = shot.dialogue(frame_list) if movie else None   # before any frame: a bad clip fails early
     out = _output_folder(out_dir)
-    jobs = _plan_jobs(shots, selections, frame_list, stage_path, out, (width, height), view, camera, used)
+    jobs = _plan_jobs(shots, selections, frame_list, stage_path=stage_path, out=out, size=(width, height),
+                      view=view, camera_path=camera, backend=used)
     results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
     # Throughput from the first frame started to the last one written (worker start-up excluded).
-    render_seconds = max(r[6] for r in results) - min(r[5] for r in results)
+    render_seconds = max(r.ended for r in results) - min(r.began for r in results)
     names = {job.variant: job.name for job in jobs}
-    done: dict[str, dict[int, tuple[str, str]]] = {label: {} for _, label in selections}
-    for label, frame, exr, proxy, *_ in results:
-        done[label][frame] = (exr, proxy)
+    done: dict[str, dict[int, WrittenFrame]] = {label: {} for _, label in selections}
+    for written in results:
+        done[written.variant][written.frame] = written
 
-    report = RenderReport(str(Path(stage_path).resolve()), used, results[0][4], fallback, frame_list,
-                          (width, height), view.name, [label for _, label in selections])
+    report = RenderReport(stage=str(Path(stage_path).resolve()), backend=used, renderer=results[0].renderer,
+                          fallback_reason=fallback, frames=frame_list, resolution=(width, height),
+                          camera=view.name, variants=[label for _, label in selections])
     for label, frames_done in done.items():
-        report.exrs += [frames_done[f][0] for f in frame_list]
-        report.proxies += [frames_done[f][1] for f in frame_list]
+        report.exrs += [frames_done[f].exr for f in frame_list]
+        report.proxies += [frames_done[f].proxy for f in frame_list]
         sheet_path = out / f"{names[label]}_contact.png"
         picked = pick_evenly(frame_list, CONTACT_FRAMES)
-        write_image(sheet_path, contact_sheet([_read_rgb8(frames_done[f][1]) for f in picked]))
+        write_image(sheet_path, contact_sheet([_read_rgb8(frames_done[f].proxy) for f in picked]))
         report.contact_sheets.append(str(sheet_path))
     if movie:
-        proxies = {names[label]: [frames_done[f][1] for f in frame_list] for label, frames_done in done.items()}
+        proxies = {names[label]: [frames_done[f].proxy for f in frame_list] for label, frames_done in done.items()}
         report.movies = _write_movies(proxies, out, Path(stage_path).stem, sound, shot.time_codes_per_second)
     report.seconds = time.perf_counter() - started
     report.fps = len(results) / render_seconds if render_seconds > 0 else 0.0

@@ -72,8 +72,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=None)
     args = parser.parse_args()
 
-    sys.path.insert(0, str(ROOT / "cli"))
-    from difface_cli.commands.synth import synth_shot
+    from difface_usd.synth import synth_shot
     from difface_usd.assets import default_head
     from difface_usd.blendshapes import WeightSolver
     from difface_usd.metrics import MM, bilabial_closure_rate

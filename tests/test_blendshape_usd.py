@@ -20,7 +20,7 @@ from difface_usd.stage.skel import RigError, output_tokens
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.validate import validate_stage
 from helpers_engine import make_template
-from helpers_usd import N_VERTICES, digest_files, tiny_head, tiny_model, write_wav  # noqa: F401
+from helpers_usd import N_VERTICES, digest_files, tiny_head, write_wav
 
 FACE = "/Shot/Head/Face"
 HEAD = default_head()
@@ -334,7 +334,7 @@ def test_keyframe_edit_on_a_blendshapes_result(tmp_path, tiny_model):
 def test_export_solves_a_points_result_on_the_unrigged_default_head(tmp_path):
     from difface_usd.corpus.rig import speech_weights
     from difface_usd.corpus.style import SpeakingStyle
-    from difface_usd.stage.timing import Shot
+    from difface_usd.stage.timing import ShotTiming
     from difface_usd.stage.writer import TargetResult, write_result_layer
 
     asset = write_head_asset(tmp_path / "head.usda", HEAD.points, HEAD.faces, HEAD.pivot)
@@ -342,7 +342,7 @@ def test_export_solves_a_points_result_on_the_unrigged_default_head(tmp_path):
     phones = [("sil", 0.0, 0.2), ("m", 0.2, 0.3), ("aa", 0.3, 0.6), ("p", 0.6, 0.7), ("sil", 0.7, 1.0)]
     truth = np.clip(speech_weights(phones, 24, 24.0, SpeakingStyle(), np.random.default_rng(0)), 0, 1)
     write_result_layer(tmp_path / "shot.difface.usdc",
-                       [TargetResult(Shot(1.0, 24, 24.0), face_path=FACE, points=HEAD.pose(truth)[None])],
+                       [TargetResult(ShotTiming(1.0, 24, 24.0), face_path=FACE, points=HEAD.pose(truth)[None])],
                        24.0, {"toolVersion": "test"})
     result = export_curves(composed(shot, tmp_path / "shot.difface.usdc"))
     assert result.source == "points" and result.curves.head_ypr is None

@@ -7,7 +7,21 @@ from pxr import Gf, Sdf, Usd, UsdGeom
 
 from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
-from helpers_usd import composed_points, digest_files, tiny_model, tiny_shot  # noqa: F401
+from helpers_usd import composed_points, digest_files, tiny_shot, write_wav
+
+
+def assert_camel_case_with_one_audio_hash(record) -> None:
+    """Every key of a result layer's provenance is camelCase, and the audio hash is stored once."""
+    keys, stack = [], [record]
+    while stack:
+        node = stack.pop()
+        for key, value in dict(node).items():
+            keys.append(key)
+            if hasattr(value, "items"):
+                stack.append(value)
+    targets = set(dict(record["targets"]))
+    assert not [k for k in keys if "_" in k and k not in targets], keys
+    assert sum("audio" in k.lower() and ("hash" in k.lower() or "sha" in k.lower()) for k in keys) == 1, keys
 
 
 def _process(shot, model, **kw):
@@ -42,6 +56,7 @@ def test_result_lands_on_stage_frames_and_covers_audio(tmp_path, tiny_model, tcp
     prov = dict(result.customLayerData["difface"])
     for key in ("toolVersion", "modelHash", "seed", "sampler", "steps", "guidance", "audioHash", "requestHash"):
         assert key in prov
+    assert_camel_case_with_one_audio_hash(prov)
     assert summary.attach_hint and summary.attached_to is None
 
 
@@ -144,15 +159,29 @@ def test_unconditional_without_audio(tmp_path, tiny_model):
     assert summary.frames["/Shot/Head/Face"]["count"] == 25 and np.all(np.isfinite(points))
 
 
+def _samples(layer: Sdf.Layer, path: str) -> tuple[list[float], np.ndarray]:
+    times = layer.ListTimeSamplesForPath(path)
+    values = [layer.QueryTimeSample(path, t) for t in times]
+    if values and isinstance(values[0], Gf.Quatf):
+        values = [[q.GetReal(), *q.GetImaginary()] for q in values]
+    return list(times), np.asarray(values, np.float32)
+
+
 def test_same_seed_bit_identical(tmp_path, tiny_model):
+    """Two runs with one seed write the same animation, time sample for time sample; another seed
+    writes another (so the comparison can see a difference)."""
+    from difface_usd.stage.names import ORIENT_OP
+
     shot = tiny_shot(tmp_path, tcps=48)
-    a = _process(shot, tiny_model, output=str(tmp_path / "a.usdc"))
-    b = _process(shot, tiny_model, output=str(tmp_path / "b.usdc"))
-    assert (tmp_path / "a.usdc").read_bytes() != b""
-    la, lb = Sdf.Layer.FindOrOpen(a.output), Sdf.Layer.FindOrOpen(b.output)
-    path = "/Shot/Head/Face.points"
-    for t in la.ListTimeSamplesForPath(path):
-        np.testing.assert_array_equal(np.asarray(la.QueryTimeSample(path, t)), np.asarray(lb.QueryTimeSample(path, t)))
+    runs = {name: _process(shot, tiny_model, output=str(tmp_path / f"{name}.usdc"), seed=seed)
+            for name, seed in (("a", 5), ("b", 5), ("c", 6))}
+    layers = {name: Sdf.Layer.FindOrOpen(run.output) for name, run in runs.items()}
+    n_frames = runs["a"].frames["/Shot/Head/Face"]["count"]
+    for path in ("/Shot/Head/Face.points", f"/Shot/Head.{ORIENT_OP}"):
+        (ta, a), (tb, b), (tc, c) = (_samples(layers[n], path) for n in "abc")
+        assert len(ta) == n_frames > 0 and ta == tb == tc, path
+        assert a.tobytes() == b.tobytes(), path
+        assert not np.array_equal(a, c), path
 
 
 def _break_audio(folder):
@@ -382,3 +411,16 @@ def test_authored_output_layer_anchored_to_its_layer(tmp_path, tiny_model):
     (tmp_path / "results").mkdir()
     summary = _process(shot, tiny_model)
     assert summary.output == str(tmp_path / "results" / "take1.usdc") and os.path.isfile(summary.output)
+
+
+def test_synth_shot_refuses_a_taken_name_or_a_foreign_suffix_writing_nothing(tmp_path):
+    from difface_usd.synth import synth_shot
+
+    wav = write_wav(tmp_path / "line.wav", 1.0)
+    (tmp_path / "take.difface.usdc").write_bytes(b"")   # any of the three files it would write
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match="take.difface.usdc: exists"):
+        synth_shot(wav, tmp_path / "take.usda")
+    with pytest.raises(OutputError, match="must be a .usdc, .usda, .usd file"):
+        synth_shot(wav, tmp_path / "take.txt")
+    assert digest_files(tmp_path) == before

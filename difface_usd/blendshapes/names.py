@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from difface_usd.assets.arkit import ARKIT_INDEX, ARKIT_NAMES
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 
 
-class NameMapError(DifaceError):
+class NameMapError(DiffaceError):
     """A name map file is unreadable or maps names that cannot be used."""
 
 

@@ -15,7 +15,7 @@ from pxr import Usd
 
 from difface_usd.errors import EditError
 from difface_usd.stage import names
-from difface_usd.stage.timing import Shot
+from difface_usd.stage.timing import ShotTiming
 
 
 @dataclass
@@ -45,7 +45,7 @@ def edit_names(prim: Usd.Prim) -> list[str]:
     return [s[len(prefix):] for s in prim.GetAppliedSchemas() if s.startswith(prefix)]
 
 
-def _keys(prim: Usd.Prim, attr_name: str, shot: Shot, convert) -> dict[int, np.ndarray]:
+def _keys(prim: Usd.Prim, attr_name: str, shot: ShotTiming, convert) -> dict[int, np.ndarray]:
     attr = prim.GetAttribute(attr_name)
     keys = {}
     if not attr:
@@ -63,7 +63,7 @@ def _quat(value) -> np.ndarray:
     return np.array([value.GetReal(), *value.GetImaginary()], dtype=np.float32)
 
 
-def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> Edit | None:
+def read_edit(prim: Usd.Prim, name: str, shot: ShotTiming, n_vertices: int | None) -> Edit | None:
     """The edit ``name`` on ``prim``, or None when disabled."""
     attr = lambda prop: prim.GetAttribute(names.edit_attr(name, prop))  # noqa: E731
     if not attr("enabled").Get():
@@ -83,10 +83,10 @@ def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> 
             raise EditError(f"{prim.GetPath()}.{names.edit_attr(name, 'points')}: keyframe at time "
                             f"{shot.start + frame:g} has {len(points)} points, the mesh has {n_vertices}")
     head_keys = _keys(prim, names.edit_attr(name, "orient"), shot, _quat)
-    return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys, head_keys)
+    return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys=face_keys, head_keys=head_keys)
 
 
-def read_edits(prims: list[Usd.Prim], shot: Shot, n_vertices: int | None, applied: set[str]) -> list[Edit]:
+def read_edits(prims: list[Usd.Prim], shot: ShotTiming, n_vertices: int | None, applied: set[str]) -> list[Edit]:
     """Enabled edits on ``prims`` that no result layer in the stack has applied yet."""
     edits = []
     for prim in prims:
@@ -105,12 +105,8 @@ class PartPlan:
     keys: dict[int, np.ndarray]                 # shot frame -> exact value to meet
     current: np.ndarray | None                  # [N, ...] the composed animation to keep, None = none
 
-    @property
-    def touches_everything(self) -> bool:
-        return self.current is None or bool(self.regenerate.all())
 
-
-def plan_part(edits: list[Edit], part: str, shot: Shot, current: np.ndarray | None) -> PartPlan | None:
+def plan_part(edits: list[Edit], part: str, shot: ShotTiming, current: np.ndarray | None) -> PartPlan | None:
     """Combine the edits that touch ``part``. A part no edit touches is kept as it is (None when
     there is nothing to keep: then it is sampled in full)."""
     relevant = [e for e in edits if e.regenerates(part) or (e.face_keys if part == "face" else e.head_keys)]

@@ -21,7 +21,7 @@ from difface_usd.stage import names
 from difface_usd.stage.current import current_orient
 from difface_usd.stage.request import api_prims, target_prims
 from difface_usd.stage.skel import RigError, bound_animation, read_rig, rig_matching
-from difface_usd.stage.timing import Shot
+from difface_usd.stage.timing import ShotTiming
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
 
@@ -125,7 +125,7 @@ def export_curves(stage: Usd.Stage, *, prim: str | None = None, take: int | None
         source = "points"
     ypr = None
     if head is not None:
-        quats = current_orient(head, Shot(float(times[0]), len(times), stage.GetTimeCodesPerSecond()))
+        quats = current_orient(head, ShotTiming(float(times[0]), len(times), stage.GetTimeCodesPerSecond()))
         ypr = head_yaw_pitch_roll(quats) if quats is not None else None
     curves = Curves(times=times, fps=float(stage.GetTimeCodesPerSecond()), weights=weights, head_ypr=ypr)
     return TakeCurves(mesh=str(mesh.GetPath()), take=chosen, source=source, curves=curves)

@@ -12,12 +12,12 @@ import numpy as np
 from pxr import Usd, UsdSkel
 
 from difface_usd.blendshapes.names import Matching, NameMap, load_name_map, match_targets
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 from difface_usd.stage import names
 from difface_usd.stage.audio import anchored_asset_path
 
 
-class RigError(DifaceError):
+class RigError(DiffaceError):
     """A blendshape rig is missing, incomplete or cannot take the weights."""
 
 
@@ -47,7 +47,7 @@ def weights_only(prim: Usd.Prim) -> bool:
     """True when ``prim`` outputs blendshape weights only (its topology may then differ from the model's)."""
     try:
         return read_output_mode(prim) == BLENDSHAPES
-    except DifaceError:
+    except DiffaceError:
         return False            # reported by skel_problems
 
 
@@ -182,7 +182,7 @@ def skel_problems(stage: Usd.Stage) -> tuple[list[str], list[str]]:
         if prim.HasAPI(names.FACE_API):
             try:
                 wants = read_output_mode(prim) != POINTS
-            except DifaceError as exc:
+            except DiffaceError as exc:
                 errors.append(str(exc))
                 continue
         has = prim.HasAPI(UsdSkel.BindingAPI) and bool(UsdSkel.BindingAPI(prim).GetBlendShapesAttr().Get())
@@ -198,7 +198,7 @@ def skel_problems(stage: Usd.Stage) -> tuple[list[str], list[str]]:
             continue
         try:
             matching = rig_matching(prim, rig)
-        except DifaceError as exc:
+        except DiffaceError as exc:
             errors.append(str(exc))
             continue
         if matching.unmapped:
