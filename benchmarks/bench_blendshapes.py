@@ -97,16 +97,14 @@ def main() -> None:
     stage_points = face_on_stage(out.face, out.fps, ShotTiming(1.0, int(round(args.seconds * args.tcps)), args.tcps))[0]
     n = len(stage_points)
     print(f"solver setup (52x52 normal matrix over {len(solver.region)} vertices): {setup_s * 1000:.1f} ms")
-    total_wall = total_cpu = 0.0
     # what the pipeline does per take: solve, then the fit it records in the provenance
-    for label, step in (("solve", lambda: solver.solve(stage_points)),
-                        ("fit", lambda: fit_error(solver, stage_points, weights, solver.region))):
-        wall, cpu = timed(step)
-        total_wall, total_cpu = total_wall + wall, total_cpu + cpu
+    weights = solver.solve(stage_points)
+    timings = {"solve": timed(lambda: solver.solve(stage_points)),
+               "fit": timed(lambda: fit_error(solver, stage_points, weights, solver.region))}
+    for label, (wall, cpu) in timings.items():
         print(f"{label} {n} stage frames (median of 3): {wall:.3f} s wall = {wall / n * 1000:.3f} ms/frame, "
               f"{cpu:.3f} s CPU = {cpu / n * 1000:.3f} ms/frame")
-        if label == "solve":
-            weights = solver.solve(stage_points)
+    total_wall, total_cpu = (sum(t[i] for t in timings.values()) for i in (0, 1))
     fit = fit_error(solver, stage_points, weights, solver.region)
     print(f"fit: {fit.mean_mm:.4f} mm mean, {fit.max_mm:.3f} mm max over the face")
     print(f"share of synthesis (setup + solve + fit): {(setup_s + total_wall) / synth_s * 100:.2f} % of wall time, "
