@@ -13,17 +13,22 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from pxr import Sdf
 
 from difface_usd import __version__
 from difface_usd.errors import OutputError, StageError, TopologyError
+from difface_usd.stage import names
+from difface_usd.stage.composition import hidden, hidden_before_sampling
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
 from difface_usd.stage.layers import attach_sublayer, check_attachable, read_provenance, shadowing_opinions
+from difface_usd.stage.limits import check_overrides
 from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
+from difface_usd.stage.tokens import check_token
 from difface_usd.stage.writer import TargetResult, write_result_layer
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
@@ -187,10 +192,11 @@ def written_properties(plans: list[Plan]) -> list[str]:
     return props
 
 
-def read_plans(stage, prims: list[str] | None, output: str | None, overrides: dict) -> tuple[list[Plan], str]:
+def read_plans(stage, prims: list[str] | None, output: str | None, overrides: dict,
+               output_roots: list[str] | tuple[str, ...] = ()) -> tuple[list[Plan], str]:
     """The targets and their edits, read with the output layer muted, and the output path."""
     targets = find_targets(stage, prims, **overrides)
-    out = choose_output(stage, targets, output)
+    out = choose_output(stage, targets, output, output_roots)
     check_output(stage, out)
     used = [layer for layer in stage.GetUsedLayers() if same_file(layer, out)]
     if used:
@@ -221,6 +227,7 @@ def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict,
     face part, else its head), not the authored "model default" sentinels.
     """
     first = plans[0].target.settings
+    model_names = {p.target.driver: p.target.settings.model_name for p in plans}
     parts = engine[plans[0].target.driver]["engine"]["parts"]
     used = parts.get("face") or parts["head"]
     return {
@@ -228,29 +235,90 @@ def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict,
         "seed": first.seed, "samples": first.samples, "sampler": used["sampler"],
         "steps": int(used["steps"]), "guidance": float(used["guidance"]),
         "audioHash": plans[0].target.audio.sha256 if plans[0].target.audio else "",
-        "stage": stage.GetRootLayer().realPath,
+        "stage": os.path.basename(stage.GetRootLayer().realPath),
         "appliedEdits": [e.key for p in plans for e in p.edits],
-        "targets": engine,
+        "targets": {driver: _portable(record, model_names[driver]) for driver, record in engine.items()},
     }
+
+
+def _portable(record: dict, model_name: str) -> dict:
+    """An engine record without the absolute model paths it carries: the same shot on another
+    farm node or checkout gives the same bytes (the model is identified by its hash)."""
+    parts = {part: {**prov, "model": model_name} for part, prov in record["engine"]["parts"].items()}
+    return {**record, "engine": {**record["engine"], "parts": parts}}
+
+
+def check_run_overrides(overrides: dict) -> None:
+    """Per-run overrides (command-line flags) are validated like the authored values they replace."""
+    check_overrides(**overrides)
+    if overrides.get("sampler") is not None:
+        check_token(overrides["sampler"], schema=names.SAMPLING_API, prop=names.SAMPLER, where="--sampler")
+
+
+def composition_warnings(stage, plans: list[Plan], out: str, target_layer, attach: bool) -> list[str]:
+    """Before sampling: would the composed stage show this result? Refused when attaching, else warned."""
+    shadows = hidden_before_sampling(stage, [p.target for p in plans], output=out, attach_layer=target_layer)
+    if shadows and attach:
+        raise OutputError(str(shadows[0]))
+    return [str(s) for s in shadows]
+
+
+def check_placement(stage, plans: list[Plan], out: str, target_layer, attach: bool) -> list[str]:
+    """Before sampling: the result can be attached where asked and will show on the composed stage.
+
+    Raises when attaching; returns warnings otherwise (``--output`` a TD attaches elsewhere).
+    """
+    if attach:
+        check_attachable(target_layer)
+    shadowed = shadowing_opinions(stronger_layers(stage, target_layer), written_properties(plans))
+    if shadowed and attach:
+        raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "
+                         "could not override it; author the mesh/head in a referenced asset or a sublayer")
+    warnings = [f"{s}: the result cannot override it from a sublayer" for s in shadowed]
+    covered = {s.split(" in ")[0] for s in shadowed}
+    return warnings + [w for w in composition_warnings(stage, plans, out, target_layer, attach)
+                       if w.split(": ")[0] not in covered]
+
+
+def synthesize_all(plans: list[Plan], loaded: dict, progress=None) -> tuple[list[TargetResult], dict]:
+    results, engine = [], {}
+    for plan in plans:
+        driver = plan.target.driver
+        report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
+        result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
+        results.append(result)
+        engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
+    return results, engine
+
+
+def check_written(stage, results: list[TargetResult], out: str, target_layer, attach: bool) -> list[str]:
+    """After writing: the composed stage shows the layer just written (an error when attached)."""
+    shadows = hidden(stage, Sdf.Layer.FindOrOpen(out), output=out, attach_layer=target_layer, results=results)
+    if shadows and attach:
+        raise OutputError(f"{shadows[0]}; the result was written and attached but does not show")
+    return [str(s) for s in shadows]
 
 
 def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = None, output: str | None = None,
                   model: str | None = None, samples: int | None = None, seed: int | None = None,
                   steps: int | None = None, sampler: str | None = None, guidance: float | None = None,
                   attach: bool = False, attach_to: str | None = None, force: bool = False,
+                  output_roots: list[str] | tuple[str, ...] = (),
                   progress: Callable[[str, int, int], None] | None = None) -> Summary:
     """Synthesize every (or the chosen) difface prim of a stage into one result layer.
 
     Flags override the authored values for this run only. ``progress(prim, done, total)`` reports
     denoising steps. The stage's own layers are never written, except the root (or ``attach_to``)
-    layer when attaching. Every check runs before the first sampling step.
+    layer when attaching. An authored ``difface:outputLayer`` must lie in the shot's folder, in
+    ``DIFFACE_OUTPUT_ROOTS`` or in ``output_roots``. Every check runs before the first sampling step.
     """
     timings = {}
     clock = time.perf_counter()
-    stage = open_stage(stage_path)
     overrides = dict(model=model and os.path.abspath(model), samples=samples, seed=seed, steps=steps,
-                     sampler=sampler, guidance=guidance)
-    plans, out = read_plans(stage, prims, output, overrides)
+                     sampler=sampler, guidance=guidance, model_name=model and os.path.basename(os.path.normpath(model)))
+    check_run_overrides(overrides)
+    stage = open_stage(stage_path)
+    plans, out = read_plans(stage, prims, output, overrides, output_roots)
     timings["read"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -260,12 +328,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
 
     will_attach = attach or attach_to is not None
     target_layer = attach_layer(stage, attach_to)
-    if will_attach:
-        check_attachable(target_layer)
-    shadowed = shadowing_opinions(stronger_layers(stage, target_layer), written_properties(plans))
-    if shadowed and will_attach:
-        raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "
-                         "could not override it; author the mesh/head in a referenced asset or a sublayer")
+    warnings = check_placement(stage, plans, out, target_layer, will_attach)
 
     previous = read_provenance(out)
     dropped = sorted(set((previous or {}).get("targets", {})) - {p.target.driver for p in plans})
@@ -275,13 +338,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     written = force or previous is None or previous.get("requestHash") != request
     if written:
         clock = time.perf_counter()
-        results, engine = [], {}
-        for plan in plans:
-            driver = plan.target.driver
-            report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
-            result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
-            results.append(result)
-            engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
+        results, engine = synthesize_all(plans, loaded, progress)
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),
@@ -291,6 +348,8 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     layers_written = [out] if written else []
     if will_attach and attach_sublayer(target_layer, out):
         layers_written.append(target_layer.realPath)
+    if written:
+        warnings += [w for w in check_written(stage, results, out, target_layer, will_attach) if w not in warnings]
     shots = {p.target.driver: p.target.shot for p in plans}
     return Summary(
         stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=request,
@@ -300,5 +359,4 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
         samples=max(p.target.settings.samples for p in plans),
         edits=[f"{e.prim}:{e.name}" for p in plans for e in p.edits],
         attached_to=target_layer.realPath if will_attach else None, layers_written=layers_written,
-        warnings=[f"{s}: the result cannot override it from a sublayer" for s in shadowed],
-        timings={k: round(v, 4) for k, v in timings.items()})
+        warnings=warnings, timings={k: round(v, 4) for k, v in timings.items()})

@@ -150,7 +150,8 @@ def test_same_seed_bit_identical(tmp_path, tiny_model):
     b = _process(shot, tiny_model, output=str(tmp_path / "b.usdc"))
     assert (tmp_path / "a.usdc").read_bytes() != b""
     la, lb = Sdf.Layer.FindOrOpen(a.output), Sdf.Layer.FindOrOpen(b.output)
-    path = "/Shot/Head/Face.points"
+    path = "/Shot/Head{diffaceSample=sample0}Face.points"
+    assert la.ListTimeSamplesForPath(path)
     for t in la.ListTimeSamplesForPath(path):
         np.testing.assert_array_equal(np.asarray(la.QueryTimeSample(path, t)), np.asarray(lb.QueryTimeSample(path, t)))
 
@@ -380,5 +381,9 @@ def test_authored_output_layer_anchored_to_its_layer(tmp_path, tiny_model):
     out.default = Sdf.AssetPath("../results/take1.usdc")
     layer.Save()
     (tmp_path / "results").mkdir()
-    summary = _process(shot, tiny_model)
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match="/Shot/Head/Face.difface:outputLayer: .*take1.usdc lies outside"):
+        _process(shot, tiny_model)                                   # outside the shot's folder: refused
+    assert digest_files(tmp_path) == before
+    summary = _process(shot, tiny_model, output_roots=[str(tmp_path / "results")])
     assert summary.output == str(tmp_path / "results" / "take1.usdc") and os.path.isfile(summary.output)

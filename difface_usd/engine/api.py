@@ -12,7 +12,7 @@ import torch
 from difface_usd import __version__
 from difface_usd.errors import DifaceError, EditError, ModelError, TopologyError
 
-from .checkpoints import load_model, paths_for, sha256_file
+from .checkpoints import check_sampling_config, load_model, paths_for, sha256_file
 from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
 from .models import Denoiser
 from .sampling import sample
@@ -57,6 +57,7 @@ class LoadedModel:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "LoadedModel":
         model, config, extra = load_model(path)
+        check_sampling_config(path, config)
         st_path = paths_for(path)[0]
         template = extra["template"].numpy() if "template" in extra else None
         bounds = {k: v for k, v in extra.items() if k.startswith("bounds.")} or None

@@ -22,6 +22,13 @@ from .models import Denoiser, build_model
 
 FORMAT = "difface-model"
 FORMAT_VERSION = 1
+# The sections sampling reads from a config (besides part and fps): checked on load, so a
+# hand-edited JSON fails with one line naming it rather than a KeyError deep in sampling.
+CONFIG_SECTIONS = ("architecture", "audio_encoder", "normalisation", "defaults", "diffusion")
+
+
+def _positive(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value < float("inf")
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -78,17 +85,45 @@ def save_model(path: str | os.PathLike, model: Denoiser, config: dict,
     return paths_for(path)
 
 
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _check_state(st_path: Path, json_path: Path, expected: dict, found: dict) -> None:
+    """One line on the first tensor the weights and the config's architecture disagree on."""
+    missing, unexpected = sorted(set(expected) - set(found)), sorted(set(found) - set(expected))
+    if missing or unexpected:
+        what = f"lacks tensor model.{missing[0]}" if missing else f"has unexpected tensor model.{unexpected[0]}"
+        raise ModelError(f"{st_path}: {what} ({len(missing)} missing, {len(unexpected)} unexpected) for the "
+                         f"architecture in {json_path.name}")
+    for name, tensor in expected.items():
+        if tuple(found[name].shape) != tuple(tensor.shape):
+            raise ModelError(f"{st_path}: tensor model.{name} has shape {tuple(found[name].shape)}, the architecture "
+                             f"in {json_path.name} expects {tuple(tensor.shape)}")
+        if not torch.all(torch.isfinite(found[name])):
+            raise ModelError(f"{st_path}: tensor model.{name} holds NaN or infinite weights")
+
+
+def check_sampling_config(path: str | os.PathLike, config: dict) -> None:
+    """Refuse a config that sampling cannot use (before any sampling), naming its JSON file."""
+    missing = [key for key in CONFIG_SECTIONS if not isinstance(config.get(key), dict)]
+    if missing or config.get("part") not in ("face", "head") or not _positive(config.get("fps")):
+        what = f"lacks {missing[0]}" if missing else f"has part {config.get('part')!r}, fps {config.get('fps')!r}"
+        raise ModelError(f"{paths_for(path)[1]}: config {what}; not a usable {FORMAT} sampling config")
+
+
 def load_model(path: str | os.PathLike) -> tuple[Denoiser, dict, dict[str, torch.Tensor]]:
     """Load a denoiser: ``(model in eval mode, config, non-model tensors)``."""
-    st_path, _ = paths_for(path)
+    st_path, json_path = paths_for(path)
     tensors, config = load_tensors(path)
-    if config.get("format") != FORMAT or config.get("format_version") != FORMAT_VERSION:
+    if not isinstance(config, dict) or config.get("format") != FORMAT or config.get("format_version") != FORMAT_VERSION:
         raise ModelError(f"{st_path} is not a {FORMAT} v{FORMAT_VERSION} checkpoint")
     try:
         model = build_model(config["architecture"])
-        state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-        model.load_state_dict(state, strict=True)
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
-        raise ModelError(f"{st_path} does not match its architecture: {exc}") from exc
+        raise ModelError(f"{json_path}: cannot build the architecture it describes ({_one_line(exc)})") from None
+    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    _check_state(st_path, json_path, model.state_dict(), state)
+    model.load_state_dict(state, strict=True)
     extra = {k: v for k, v in tensors.items() if not k.startswith("model.")}
     return model.eval(), config, extra

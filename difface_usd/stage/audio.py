@@ -6,6 +6,7 @@ a usdz package is read from the package's bytes. Decoding is ``difface_usd.audio
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -49,6 +50,8 @@ def read_asset_bytes(resolved: str, name: str) -> bytes:
     asset = Ar.GetResolver().OpenAsset(Ar.ResolvedPath(resolved))
     if asset is None:
         raise AudioError(f"{name}: cannot open audio asset")
+    if asset.GetSize() == 0:                 # GetBuffer() is None then, not b""
+        raise AudioError(f"{name}: audio file is empty (0 bytes)")
     return bytes(asset.GetBuffer())
 
 
@@ -96,6 +99,9 @@ def read_shot_audio(audio: UsdMedia.SpatialAudio) -> ShotAudio:
     offset = float(audio.GetMediaOffsetAttr().Get() or 0.0)
     end_attr = audio.GetEndTimeAttr()
     end = float(end_attr.Get()) if end_attr.HasAuthoredValue() else start
+    for label, number in (("startTime", start), ("mediaOffset", offset), ("endTime", end)):
+        if not math.isfinite(number):
+            raise AudioError(f"{prim.GetPath()}: {label} {number!r} is not a finite number")
     total = len(samples) / rate
     if not 0.0 <= offset < total:
         raise AudioError(f"{prim.GetPath()}: mediaOffset {offset:g} s lies outside {name} ({total:.3f} s long)")

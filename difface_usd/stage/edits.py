@@ -8,6 +8,7 @@ chains of edits in separate edit layers compose.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,9 @@ from pxr import Usd
 
 from difface_usd.errors import EditError
 from difface_usd.stage import names
+from difface_usd.stage.limits import check_finite
 from difface_usd.stage.timing import Shot
+from difface_usd.stage.tokens import check_token
 
 
 @dataclass
@@ -55,7 +58,9 @@ def _keys(prim: Usd.Prim, attr_name: str, shot: Shot, convert) -> dict[int, np.n
         if frame is None:
             raise EditError(f"{prim.GetPath()}.{attr_name}: keyframe at time {time:g} is outside the shot "
                             f"(frames {shot.start:g}-{shot.end:g}) or between its frames")
-        keys[frame] = convert(attr.Get(time))
+        value = convert(attr.Get(time))
+        check_finite(value, f"{prim.GetPath()}.{attr_name}", f"the keyframe at time {time:g}", EditError)
+        keys[frame] = value
     return keys
 
 
@@ -71,19 +76,27 @@ def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> 
     where = f"{prim.GetPath()}.{names.edit_attr(name, 'ranges')}"
     ranges = []
     for first, last in attr("ranges").Get() or []:
+        if not (math.isfinite(first) and math.isfinite(last)):
+            raise EditError(f"{where}: range ({first!r}, {last!r}) is not a pair of finite frame numbers")
         if last < first:
             raise EditError(f"{where}: range ({first:g}, {last:g}) ends before it starts")
         if last < shot.start or first > shot.end:
             raise EditError(f"{where}: range ({first:g}, {last:g}) is outside the shot "
                             f"(frames {shot.start:g}-{shot.end:g})")
         ranges.append((float(first), float(last)))
+    part = check_token(str(attr("part").Get()), schema=names.EDIT_API, prop="part",
+                       where=f"{prim.GetPath()}.{names.edit_attr(name, 'part')}", error=EditError)
     face_keys = _keys(prim, names.edit_attr(name, "points"), shot, lambda v: np.asarray(v, np.float32))
     for frame, points in face_keys.items():
         if n_vertices is not None and points.shape != (n_vertices, 3):
             raise EditError(f"{prim.GetPath()}.{names.edit_attr(name, 'points')}: keyframe at time "
                             f"{shot.start + frame:g} has {len(points)} points, the mesh has {n_vertices}")
     head_keys = _keys(prim, names.edit_attr(name, "orient"), shot, _quat)
-    return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys, head_keys)
+    for frame, quat in head_keys.items():
+        if not np.any(quat):                       # (0, 0, 0, 0) is no rotation at all
+            raise EditError(f"{prim.GetPath()}.{names.edit_attr(name, 'orient')}: keyframe at time "
+                            f"{shot.start + frame:g} is the zero quaternion, not a rotation")
+    return Edit(str(prim.GetPath()), name, part, ranges, face_keys, head_keys)
 
 
 def read_edits(prims: list[Usd.Prim], shot: Shot, n_vertices: int | None, applied: set[str]) -> list[Edit]:

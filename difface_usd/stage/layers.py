@@ -4,7 +4,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pxr import Sdf
+from pxr import Sdf, Tf
 
 from difface_usd.atomic import replacing
 from difface_usd.errors import OutputError
@@ -34,7 +34,10 @@ def provenance(layer: Sdf.Layer) -> dict | None:
 def read_provenance(path: str | os.PathLike) -> dict | None:
     if not os.path.isfile(path):
         return None
-    layer = Sdf.Layer.FindOrOpen(str(path))
+    try:
+        layer = Sdf.Layer.FindOrOpen(str(path))
+    except Tf.ErrorException:                 # a file that only has a USD suffix (text, truncated crate)
+        return None
     return provenance(layer) if layer is not None else None
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 FACE_API = "DiffaceFaceAPI"
 HEAD_API = "DiffaceHeadAPI"
 EDIT_API = "DiffaceEditAPI"
+SAMPLING_API = "DiffaceSamplingAPI"   # the sampling properties both Face and Head APIs carry
 EDIT_PREFIX = "difface:edit"
 
 AUDIO_REL = "difface:audio"

@@ -7,11 +7,13 @@ from pathlib import Path
 from pxr import Sdf, Usd
 
 from difface_usd.errors import OutputError
+from difface_usd.stage import names
 from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import provenance, read_provenance
 from difface_usd.stage.request import Target
 
 USD_SUFFIXES = (".usdc", ".usda", ".usd")
+OUTPUT_ROOTS_ENV = "DIFFACE_OUTPUT_ROOTS"
 
 
 def same_file(layer: Sdf.Layer, path: str) -> bool:
@@ -45,8 +47,29 @@ def default_output(stage: Usd.Stage, targets: list[Target]) -> str:
     return str(base if not pending else root.with_name(f"{root.stem}.difface.{'_'.join(pending)}.usdc"))
 
 
-def choose_output(stage: Usd.Stage, targets: list[Target], output: str | None) -> str:
-    """``output``, else the authored ``difface:outputLayer``, else the default beside the root layer.
+def output_roots(stage: Usd.Stage, extra: list[str] | tuple[str, ...] = ()) -> list[str]:
+    """Folders an authored ``difface:outputLayer`` may write into: the shot's (the root layer's)
+    folder, the facility's ``DIFFACE_OUTPUT_ROOTS`` (``os.pathsep``-separated) and ``extra``
+    (``--output-root``), each with everything below it; symlinks resolved."""
+    listed = os.environ.get(OUTPUT_ROOTS_ENV, "").split(os.pathsep) + list(extra)
+    roots = [os.path.dirname(stage.GetRootLayer().realPath)] + [r for r in listed if r]
+    return [os.path.realpath(r) for r in roots]
+
+
+def check_output_root(path: str, roots: list[str], driver: str) -> None:
+    """Refuse an authored output layer outside ``roots``: a shot file from many hands must not
+    make difface write into /etc or another show's folders."""
+    real = os.path.realpath(path)
+    if not any(os.path.commonpath([real, root]) == root for root in roots):
+        raise OutputError(f"{driver}.{names.OUTPUT_LAYER}: {path} lies outside the shot's folder {roots[0]} and "
+                          f"the allowed output roots; allow it with --output-root DIR (or {OUTPUT_ROOTS_ENV}), "
+                          "or give --output")
+
+
+def choose_output(stage: Usd.Stage, targets: list[Target], output: str | None,
+                  roots: list[str] | tuple[str, ...] = ()) -> str:
+    """``output``, else the authored ``difface:outputLayer`` (inside :func:`output_roots`), else
+    the default beside the root layer.
 
     One run writes one layer: targets authoring different output layers are processed separately
     (``--prim``).
@@ -55,6 +78,9 @@ def choose_output(stage: Usd.Stage, targets: list[Target], output: str | None) -
     if output is None and len(set(authored.values())) > 1:
         raise OutputError(f"{', '.join(authored)}: author different difface:outputLayer values; process them "
                           "one at a time with --prim, or give --output")
+    if output is None and authored:
+        driver, path = next(iter(authored.items()))
+        check_output_root(path, output_roots(stage, roots), driver)
     path = output or next(iter(authored.values()), None) or default_output(stage, targets)
     path = os.path.abspath(path)
     if Path(path).suffix not in USD_SUFFIXES:

@@ -5,6 +5,7 @@ above it (sampled together, with the mesh's settings), or a DiffaceHeadAPI prim 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -13,7 +14,9 @@ from pxr import Sdf, Usd, UsdGeom
 from difface_usd.errors import ModelError, StageError, TopologyError
 from difface_usd.stage import LATE_REGISTRATION, names, schemas_registered
 from difface_usd.stage.audio import ShotAudio, anchored_asset_path, read_shot_audio, spatial_audio
+from difface_usd.stage.limits import LIMITS, check_finite, check_number
 from difface_usd.stage.timing import Shot, shot_for_duration
+from difface_usd.stage.tokens import check_token
 
 
 @dataclass(frozen=True)
@@ -29,9 +32,11 @@ class Settings:
     conditioning: str = "audio"
     style: str = ""
     output_layer: str | None = None      # absolute path, anchored to the authoring layer
+    model_name: str = ""                 # the model as authored (asset path) or an override's file name
 
     def overridden(self, **overrides) -> "Settings":
-        return replace(self, **{k: v for k, v in overrides.items() if v is not None})
+        settings = replace(self, **{k: v for k, v in overrides.items() if v is not None})
+        return replace(settings, sampler=None) if settings.sampler == "default" else settings
 
 
 @dataclass
@@ -75,24 +80,32 @@ def _asset(prim: Usd.Prim, name: str) -> str | None:
 
 
 def read_settings(prim: Usd.Prim, model_override: str | None = None) -> Settings:
-    get = lambda name: prim.GetAttribute(name).Get()  # noqa: E731 - fallbacks come from the schema
-    guidance, steps, sampler = get(names.GUIDANCE), get(names.STEPS), get(names.SAMPLER)
+    def get(name):                              # fallbacks come from the schema
+        return prim.GetAttribute(name).Get()
+
+    def number(name, key):
+        return check_number(get(name), LIMITS[key], f"{prim.GetPath()}.{name}")
+
+    def token(name):
+        return check_token(str(get(name)), schema=names.SAMPLING_API, prop=name, where=f"{prim.GetPath()}.{name}")
+
+    guidance, steps, sampler = get(names.GUIDANCE), number(names.STEPS, "steps"), token(names.SAMPLER)
     model, authored_model = model_override, _asset(prim, names.MODEL)
     if model is None and authored_model:
         model = prim.GetAttribute(names.MODEL).Get().resolvedPath
         if not model:
             raise ModelError(f"{authored_model}: model not found (difface:model of {prim.GetPath()})")
-    samples = int(get(names.SAMPLES))
-    if samples < 1:
-        raise StageError(f"{prim.GetPath()}: difface:samples must be at least 1, got {samples}")
+    if guidance is not None and not (math.isfinite(guidance) and guidance < 0):     # negative: model default
+        guidance = number(names.GUIDANCE, "guidance")
     return Settings(
         model=model,
+        model_name=prim.GetAttribute(names.MODEL).Get().path if authored_model else "",
         guidance=None if guidance is None or guidance < 0 else float(guidance),
-        seed=int(get(names.SEED)),
-        samples=samples,
-        steps=None if not steps else int(steps),
-        sampler=None if sampler in (None, "default") else str(sampler),
-        conditioning=str(get(names.CONDITIONING)),
+        seed=number(names.SEED, "seed"),
+        samples=number(names.SAMPLES, "samples"),
+        steps=steps or None,
+        sampler=None if sampler == "default" else sampler,
+        conditioning=token(names.CONDITIONING),
         style=str(get(names.STYLE) or ""),
         output_layer=_asset(prim, names.OUTPUT_LAYER),
     )
@@ -103,6 +116,7 @@ def read_face(prim: Usd.Prim) -> FaceInput:
     rest = mesh.GetPointsAttr().Get(Usd.TimeCode.Default())
     if rest is None or len(rest) == 0:
         raise TopologyError(f"{prim.GetPath()}: mesh has no rest pose (untimed points)")
+    check_finite(rest, f"{prim.GetPath()}.points", "the rest pose (untimed points)", TopologyError)
     counts = mesh.GetFaceVertexCountsAttr().Get()
     indices = mesh.GetFaceVertexIndicesAttr().Get()
     return FaceInput(str(prim.GetPath()), np.asarray(rest, dtype=np.float32),
@@ -112,7 +126,7 @@ def read_face(prim: Usd.Prim) -> FaceInput:
 
 def read_head(prim: Usd.Prim) -> HeadInput:
     order = UsdGeom.Xformable(prim).GetXformOpOrderAttr().Get() or []
-    pivot = prim.GetAttribute(names.PIVOT).Get()
+    pivot = check_finite(prim.GetAttribute(names.PIVOT).Get(), f"{prim.GetPath()}.{names.PIVOT}", "the pivot")
     return HeadInput(str(prim.GetPath()), np.asarray(pivot, dtype=np.float32),
                      [str(op) for op in order if str(op) not in names.RESULT_OPS])
 
@@ -164,12 +178,17 @@ def target_prims(faces: list[Usd.Prim], heads: list[Usd.Prim]) -> list[tuple[Usd
 
 def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
     tcps = stage.GetTimeCodesPerSecond()
+    if not (math.isfinite(tcps) and tcps > 0):
+        raise StageError(f"{stage.GetRootLayer().identifier}: timeCodesPerSecond {tcps!r} is not a positive number")
     if audio is not None:
         return shot_for_duration(audio.start, audio.duration, tcps)
     if not stage.HasAuthoredTimeCodeRange():
         raise StageError(f"{stage.GetRootLayer().identifier}: {driver.GetPath()} has no audio, and the stage "
                          "has no startTimeCode/endTimeCode to sample over")
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+    check_finite([start, end], stage.GetRootLayer().identifier, "startTimeCode/endTimeCode")
+    if end < start:
+        raise StageError(f"{stage.GetRootLayer().identifier}: endTimeCode {end:g} lies before startTimeCode {start:g}")
     return Shot(float(start), int(round(end - start)) + 1, tcps)
 
 

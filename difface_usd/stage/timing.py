@@ -31,6 +31,8 @@ class Shot:
 
     def frame_of(self, time: float, tolerance: float = 1e-6) -> int | None:
         """Index of the shot frame at stage ``time``, or None when it is off the grid or outside."""
+        if not np.isfinite(time - self.start):
+            return None
         k = round(time - self.start)
         if abs(time - self.start - k) > tolerance or not 0 <= k < self.n_frames:
             return None

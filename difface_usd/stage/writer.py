@@ -2,7 +2,7 @@
 
 Per target: time-sampled ``points`` and ``extent`` on the face mesh; on the head, the pivot
 translate, ``xformOp:orient:difface`` samples and the inverse pivot appended to the prim's own
-op order. More than one sample becomes the variant set ``diffaceSample`` (``sample0`` selected).
+op order. The samples (one or more) are the variants of the set ``diffaceSample`` (``sample0`` selected).
 """
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Gf, Sdf, Vt
 
+from difface_usd.errors import OutputError
 from difface_usd.stage import names
 from difface_usd.stage.layers import atomic_export
 from difface_usd.stage.timing import Shot
@@ -65,9 +66,12 @@ def _write_head_ops(layer: Sdf.Layer, result: TargetResult) -> None:
 
 
 def _sample_root(layer: Sdf.Layer, result: TargetResult, sample: int) -> Sdf.Path:
-    """The path under which sample ``sample`` of ``result`` is written (inside its variant)."""
-    if result.samples == 1:
-        return Sdf.Path.absoluteRootPath
+    """The path under which sample ``sample`` of ``result`` is written (inside its variant).
+
+    One take is a variant too: were it a direct opinion, it would beat (LIVRPS) the variant
+    opinions of a newer multi-take result sublayered above it, and the reverse would hide an
+    older result's takes only by luck. Written the same way, the stronger (newer) layer wins.
+    """
     host = Sdf.CreatePrimInLayer(layer, result.host)
     if names.VARIANT_SET not in host.variantSets:
         Sdf.VariantSetSpec(host, names.VARIANT_SET)
@@ -78,9 +82,16 @@ def _sample_root(layer: Sdf.Layer, result: TargetResult, sample: int) -> Sdf.Pat
 
 
 def _in_sample(root: Sdf.Path, host: Sdf.Path, prim: str) -> Sdf.Path:
-    if root == Sdf.Path.absoluteRootPath:
-        return Sdf.Path(prim)
     return Sdf.Path(prim).ReplacePrefix(host, root)
+
+
+def check_finite_result(result: TargetResult) -> None:
+    """The last guard: never write NaN or infinite points, extents (from the points) or rotations."""
+    for prim, values, what in ((result.face_path, result.points, "points"), (result.head_path, result.orient,
+                                                                             "rotations")):
+        if values is not None and not np.all(np.isfinite(values)):
+            raise OutputError(f"{prim}: the synthesized {what} hold NaN or infinite values; refusing to write "
+                              "them (check the model and the sampling settings)")
 
 
 def layer_data(value):
@@ -101,6 +112,8 @@ def build_result_layer(results: list[TargetResult], tcps: float, provenance: dic
     layer.startTimeCode = min(r.shot.start for r in results)
     layer.endTimeCode = max(r.shot.end for r in results)
     layer.customLayerData = {names.PROVENANCE_KEY: layer_data(provenance)}
+    for result in results:
+        check_finite_result(result)
     with Sdf.ChangeBlock():
         for result in results:
             times = result.shot.times
