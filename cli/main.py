@@ -70,7 +70,10 @@ def main() -> None:
         click.echo("aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
-        exc.show()
+        # One line, like every other user error (click's own usage block takes several).
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        click.echo(f"difface: error: {exc.format_message()}{hint}", err=True)
         sys.exit(exc.exit_code)
     except DifaceError as exc:
         click.echo(f"difface: error: {exc}", err=True)

@@ -71,12 +71,15 @@ def print_summary(summary, as_json: bool) -> None:
 @click.option("--attach", is_flag=True, help="Insert the result into the root layer's subLayers.")
 @click.option("--attach-to", type=click.Path(dir_okay=False), help="Insert it into this edit layer instead.")
 @click.option("--force", is_flag=True, help="Synthesize even when the request hash is unchanged.")
-def command(stage, prims, output, model, samples, seed, steps, sampler, guidance, as_json, attach, attach_to, force):
+@click.option("--output-root", "output_roots", multiple=True, type=click.Path(file_okay=False), metavar="DIR",
+              help="Also allow an authored difface:outputLayer below DIR (repeatable; see DIFFACE_OUTPUT_ROOTS).")
+def command(stage, prims, output, model, samples, seed, steps, sampler, guidance, as_json, attach, attach_to, force,
+            output_roots):
     """Run face and head diffusion on STAGE and write a non-destructive result layer."""
     from difface_usd.pipeline import process_stage
 
     with step_progress(not as_json) as progress:
         summary = process_stage(stage, prims=list(prims) or None, output=output, model=model, samples=samples,
                                 seed=seed, steps=steps, sampler=sampler, guidance=guidance, attach=attach,
-                                attach_to=attach_to, force=force, progress=progress)
+                                attach_to=attach_to, force=force, output_roots=output_roots, progress=progress)
     print_summary(summary, as_json)

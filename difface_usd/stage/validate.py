@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pxr import Usd, UsdValidation
 
 from difface_usd.errors import DifaceError
+from difface_usd.stage import names
+from difface_usd.stage.composition import result_layers_for, shadows
 from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import shadowing_opinions
 from difface_usd.stage.models import face_config
@@ -67,6 +69,17 @@ def _topology(target: Target, model: str | None) -> list[Problem]:
     return []
 
 
+def _shadowed_result(stage: Usd.Stage, target: Target) -> list[Problem]:
+    """The newest result layer of ``target`` in the stack must be what the composed stage shows."""
+    results = result_layers_for(stage, target.driver)
+    if not results:
+        return []
+    props = ([(f"{target.face.path}.points", target.shot.start)] if target.face else []) + \
+            ([(f"{target.head.path}.{names.ORIENT_OP}", target.shot.start)] if target.head else [])
+    return [Problem("error", shadow.prop.rsplit(".", 1)[0], str(shadow).split(": ", 1)[1], "difface:ShadowedResult")
+            for shadow in shadows(stage, results[0], props)]
+
+
 def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem]:
     faces, heads, wrong = api_prims(stage)
     problems = [Problem("error", *_split(m), "difface:ApiPrimType") for m in wrong]
@@ -85,7 +98,7 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
         except DifaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Target"))
             continue
-        problems += _topology(target, model)
+        problems += _topology(target, model) + _shadowed_result(stage, target)
         try:
             read_edits([p for p in (face, head) if p is not None], target.shot,
                        len(target.face.rest) if target.face else None, set())
