@@ -65,7 +65,7 @@ def main() -> None:
     from difface_usd.errors import DifaceError
 
     try:
-        cli.main(standalone_mode=False)
+        cli.main(prog_name="difface", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         sys.exit(130)

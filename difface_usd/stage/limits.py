@@ -44,7 +44,8 @@ def check_number(value, limit: Limit, where: str, error: type[DifaceError] = Sta
     if limit.integer and number != int(number):
         raise error(f"{where}: the {limit.what} must be a whole number, got {value!r}")
     if not limit.low <= number <= limit.high:
-        raise error(f"{where}: the {limit.what} must lie between {limit.low:g} and {limit.high:g}, got {value!r}")
+        low, high = (int(limit.low), int(limit.high)) if limit.integer else (f"{limit.low:g}", f"{limit.high:g}")
+        raise error(f"{where}: the {limit.what} must lie between {low} and {high}, got {value!r}")
     return int(value) if limit.integer else number
 
 

@@ -95,7 +95,7 @@ def read_settings(prim: Usd.Prim, model_override: str | None = None) -> Settings
         model = prim.GetAttribute(names.MODEL).Get().resolvedPath
         if not model:
             raise ModelError(f"{authored_model}: model not found (difface:model of {prim.GetPath()})")
-    if guidance is not None and not (math.isfinite(guidance) and guidance < 0):     # negative: model default
+    if not (isinstance(guidance, float) and math.isfinite(guidance) and guidance < 0):   # negative: model default
         guidance = number(names.GUIDANCE, "guidance")
     return Settings(
         model=model,
