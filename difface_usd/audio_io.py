@@ -37,7 +37,8 @@ def check_audio(samples: np.ndarray, sample_rate: int, source: str = "<audio arr
         raise AudioError(f"{source}: expected mono [N] or [N, channels] samples, got shape {x.shape}")
     if not isinstance(sample_rate, (int, np.integer)) or sample_rate <= 0:
         raise AudioError(f"{source}: invalid sample rate {sample_rate!r}")
-    x = x.astype(np.float32, copy=False)
+    with np.errstate(over="ignore"):             # float64 beyond float32's range becomes inf: refused below
+        x = x.astype(np.float32, copy=False)
     if not np.all(np.isfinite(x)):
         raise AudioError(f"{source}: audio contains NaN or infinite samples")
     duration = x.shape[0] / sample_rate

@@ -264,7 +264,7 @@ STAGES = [
     Case("stage-unconditional-end-before-start", _do(lambda d: _unconditional(d, start=50, end=10)),
          r"{d}/shot.usda: endTimeCode 10 lies before startTimeCode 50"),
     Case("stage-tcps-nan", _do(_nan_tcps),
-         r"{d}/shot.usda: timeCodesPerSecond nan"),
+         r"{d}/shot.usda: timeCodesPerSecond: the frame rate must be a finite number, got nan"),
 ]
 
 MESHES = [

@@ -29,8 +29,11 @@ LIMITS = {
     "seed": Limit(0, 2**32 - 1, integer=True, what="seed"),
     "samples": Limit(1, 64, integer=True, what="number of takes"),
     "steps": Limit(0, 10_000, integer=True, what="number of denoising steps (0 = the model's own)"),
+    # a stage's frame rate: every frame of the shot becomes a time sample of the result
+    "timeCodesPerSecond": Limit(1.0, 1000.0, what="frame rate"),
+    "frames": Limit(1, 1_000_000, integer=True, what="number of shot frames"),
 }
-FLAGS = {name: f"--{name}" for name in LIMITS}
+FLAGS = {name: f"--{name}" for name in ("guidance", "seed", "samples", "steps")}
 
 
 def check_number(value, limit: Limit, where: str, error: type[DifaceError] = StageError):
@@ -52,7 +55,7 @@ def check_number(value, limit: Limit, where: str, error: type[DifaceError] = Sta
 def check_overrides(**overrides) -> None:
     """Refuse out-of-range per-run overrides (``guidance=``, ``--guidance``, ...) before any work."""
     for name, value in overrides.items():
-        if value is not None and name in LIMITS:
+        if value is not None and name in FLAGS:
             check_number(value, LIMITS[name], FLAGS[name])
 
 

@@ -177,19 +177,23 @@ def target_prims(faces: list[Usd.Prim], heads: list[Usd.Prim]) -> list[tuple[Usd
 
 
 def _shot(stage: Usd.Stage, audio: ShotAudio | None, driver: Usd.Prim) -> Shot:
-    tcps = stage.GetTimeCodesPerSecond()
-    if not (math.isfinite(tcps) and tcps > 0):
-        raise StageError(f"{stage.GetRootLayer().identifier}: timeCodesPerSecond {tcps!r} is not a positive number")
+    where = stage.GetRootLayer().identifier
+    tcps = check_number(stage.GetTimeCodesPerSecond(), LIMITS["timeCodesPerSecond"], f"{where}: timeCodesPerSecond")
     if audio is not None:
-        return shot_for_duration(audio.start, audio.duration, tcps)
+        shot = shot_for_duration(audio.start, audio.duration, tcps)
+        check_number(shot.n_frames, LIMITS["frames"], f"{audio.prim}: the audio ({audio.duration:.3f} s at {tcps:g} "
+                                                       "timeCodesPerSecond)")
+        return shot
     if not stage.HasAuthoredTimeCodeRange():
-        raise StageError(f"{stage.GetRootLayer().identifier}: {driver.GetPath()} has no audio, and the stage "
+        raise StageError(f"{where}: {driver.GetPath()} has no audio, and the stage "
                          "has no startTimeCode/endTimeCode to sample over")
     start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    check_finite([start, end], stage.GetRootLayer().identifier, "startTimeCode/endTimeCode")
+    check_finite([start, end], where, "startTimeCode/endTimeCode")
     if end < start:
-        raise StageError(f"{stage.GetRootLayer().identifier}: endTimeCode {end:g} lies before startTimeCode {start:g}")
-    return Shot(float(start), int(round(end - start)) + 1, tcps)
+        raise StageError(f"{where}: endTimeCode {end:g} lies before startTimeCode {start:g}")
+    shot = Shot(float(start), int(round(end - start)) + 1, tcps)
+    check_number(shot.n_frames, LIMITS["frames"], f"{where}: startTimeCode-endTimeCode")
+    return shot
 
 
 def read_target(stage: Usd.Stage, driver: Usd.Prim, face: Usd.Prim | None, head: Usd.Prim | None,
