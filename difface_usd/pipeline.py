@@ -13,12 +13,10 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from pxr import Sdf
 
 from difface_usd import __version__
 from difface_usd.errors import OutputError, StageError, TopologyError
-from difface_usd.stage import names
-from difface_usd.stage.composition import hidden, hidden_before_sampling
+from difface_usd.stage.composition import check_after_writing, check_before_sampling
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
@@ -28,7 +26,6 @@ from difface_usd.stage.output import (applied_edits, attach_layer, check_output,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
-from difface_usd.stage.tokens import check_token
 from difface_usd.stage.writer import TargetResult, write_result_layer
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
@@ -248,21 +245,6 @@ def _portable(record: dict, model_name: str) -> dict:
     return {**record, "engine": {**record["engine"], "parts": parts}}
 
 
-def check_run_overrides(overrides: dict) -> None:
-    """Per-run overrides (command-line flags) are validated like the authored values they replace."""
-    check_overrides(**overrides)
-    if overrides.get("sampler") is not None:
-        check_token(overrides["sampler"], schema=names.SAMPLING_API, prop=names.SAMPLER, where="--sampler")
-
-
-def composition_warnings(stage, plans: list[Plan], out: str, target_layer, attach: bool) -> list[str]:
-    """Before sampling: would the composed stage show this result? Refused when attaching, else warned."""
-    shadows = hidden_before_sampling(stage, [p.target for p in plans], output=out, attach_layer=target_layer)
-    if shadows and attach:
-        raise OutputError(str(shadows[0]))
-    return [str(s) for s in shadows]
-
-
 def check_placement(stage, plans: list[Plan], out: str, target_layer, attach: bool) -> list[str]:
     """Before sampling: the result can be attached where asked and will show on the composed stage.
 
@@ -276,7 +258,8 @@ def check_placement(stage, plans: list[Plan], out: str, target_layer, attach: bo
                          "could not override it; author the mesh/head in a referenced asset or a sublayer")
     warnings = [f"{s}: the result cannot override it from a sublayer" for s in shadowed]
     covered = {s.split(" in ")[0] for s in shadowed}
-    return warnings + [w for w in composition_warnings(stage, plans, out, target_layer, attach)
+    return warnings + [w for w in check_before_sampling(stage, [p.target for p in plans], output=out,
+                                                        attach_layer=target_layer, attach=attach)
                        if w.split(": ")[0] not in covered]
 
 
@@ -289,14 +272,6 @@ def synthesize_all(plans: list[Plan], loaded: dict, progress=None) -> tuple[list
         results.append(result)
         engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
     return results, engine
-
-
-def check_written(stage, results: list[TargetResult], out: str, target_layer, attach: bool) -> list[str]:
-    """After writing: the composed stage shows the layer just written (an error when attached)."""
-    shadows = hidden(stage, Sdf.Layer.FindOrOpen(out), output=out, attach_layer=target_layer, results=results)
-    if shadows and attach:
-        raise OutputError(f"{shadows[0]}; the result was written and attached but does not show")
-    return [str(s) for s in shadows]
 
 
 def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = None, output: str | None = None,
@@ -316,7 +291,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     clock = time.perf_counter()
     overrides = dict(model=model and os.path.abspath(model), samples=samples, seed=seed, steps=steps,
                      sampler=sampler, guidance=guidance, model_name=model and os.path.basename(os.path.normpath(model)))
-    check_run_overrides(overrides)
+    check_overrides(**overrides)
     stage = open_stage(stage_path)
     plans, out = read_plans(stage, prims, output, overrides, output_roots)
     timings["read"] = time.perf_counter() - clock
@@ -349,7 +324,8 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     if will_attach and attach_sublayer(target_layer, out):
         layers_written.append(target_layer.realPath)
     if written:
-        warnings += [w for w in check_written(stage, results, out, target_layer, will_attach) if w not in warnings]
+        warnings += [w for w in check_after_writing(stage, results, output=out, attach_layer=target_layer,
+                                                    attach=will_attach) if w not in warnings]
     shots = {p.target.driver: p.target.shot for p in plans}
     return Summary(
         stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=request,

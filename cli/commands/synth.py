@@ -20,10 +20,11 @@ def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, 
     from difface_usd.assets import default_head
     from difface_usd.audio_io import load_audio
     from difface_usd.errors import OutputError, StageError
-    from difface_usd.pipeline import check_run_overrides, process_stage
+    from difface_usd.pipeline import process_stage
+    from difface_usd.stage.limits import check_overrides
     from difface_usd.stage.shot import write_head_asset, write_shot
 
-    check_run_overrides(overrides)                         # bad flags fail before anything is written
+    check_overrides(**overrides)                           # bad flags fail before anything is written
     if not math.isfinite(start):
         raise StageError(f"--start {start!r}: the shot's first frame must be a finite number")
     out_path = Path(out).absolute()

@@ -15,6 +15,7 @@ from typing import Iterator
 import numpy as np
 from pxr import Sdf, Usd
 
+from difface_usd.errors import OutputError
 from difface_usd.stage import names
 from difface_usd.stage.layers import provenance
 from difface_usd.stage.writer import TargetResult, build_result_layer
@@ -125,6 +126,24 @@ def hidden_before_sampling(stage: Usd.Stage, targets, *, output: str, attach_lay
     results = probe_results(targets)
     probe = build_result_layer(results, stage.GetTimeCodesPerSecond(), {})
     return hidden(stage, probe, output=output, attach_layer=attach_layer, results=results)
+
+
+def check_before_sampling(stage: Usd.Stage, targets, *, output: str, attach_layer: Sdf.Layer,
+                          attach: bool) -> list[str]:
+    """Would the composed stage show this result? Refused (``OutputError``) when attaching, else warned."""
+    found = hidden_before_sampling(stage, targets, output=output, attach_layer=attach_layer)
+    if found and attach:
+        raise OutputError(str(found[0]))
+    return [str(s) for s in found]
+
+
+def check_after_writing(stage: Usd.Stage, results: list[TargetResult], *, output: str, attach_layer: Sdf.Layer,
+                        attach: bool) -> list[str]:
+    """The same on the layer just written: the composed stage shows it (an error when attached)."""
+    found = hidden(stage, Sdf.Layer.FindOrOpen(output), output=output, attach_layer=attach_layer, results=results)
+    if found and attach:
+        raise OutputError(f"{found[0]}; the result was written and attached but does not show")
+    return [str(s) for s in found]
 
 
 def probe_results(targets) -> list[TargetResult]:

@@ -53,10 +53,16 @@ def check_number(value, limit: Limit, where: str, error: type[DifaceError] = Sta
 
 
 def check_overrides(**overrides) -> None:
-    """Refuse out-of-range per-run overrides (``guidance=``, ``--guidance``, ...) before any work."""
+    """Refuse out-of-range per-run overrides (``guidance=``, ``--guidance``, ...) before any work,
+    like the authored values they replace."""
+    from difface_usd.stage import names
+    from difface_usd.stage.tokens import check_token
+
     for name, value in overrides.items():
         if value is not None and name in FLAGS:
             check_number(value, LIMITS[name], FLAGS[name])
+    if overrides.get("sampler") is not None:
+        check_token(overrides["sampler"], schema=names.SAMPLING_API, prop=names.SAMPLER, where="--sampler")
 
 
 def check_finite(values, where: str, what: str, error: type[DifaceError] = StageError) -> np.ndarray:

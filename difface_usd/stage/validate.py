@@ -1,8 +1,9 @@
 """``difface validate``: USD's own validators plus the difface contract, one problem per line.
 
 Our checks reuse the reader, so validation and processing cannot disagree: the audio resolves and
-decodes, the APIs sit on the right prim types, keyframes fall inside the shot, the mesh matches
-the model, and a result layer attached as a sublayer can actually override the animation.
+decodes, settings are finite, in range and allowed tokens, the APIs sit on the right prim types,
+keyframes fall inside the shot, the mesh matches the model, a result layer attached as a sublayer
+can actually override the animation, and the newest result in the stack is the one that shows.
 """
 from __future__ import annotations
 
