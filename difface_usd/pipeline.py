@@ -16,12 +16,12 @@ import numpy as np
 
 from difface_usd import __version__
 from difface_usd.errors import OutputError, StageError, TopologyError
+from difface_usd.limits import check_overrides
 from difface_usd.stage.composition import check_after_writing, check_before_sampling
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
 from difface_usd.stage.layers import attach_sublayer, check_attachable, read_provenance, shadowing_opinions
-from difface_usd.stage.limits import check_overrides
 from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets

@@ -5,14 +5,16 @@ import json
 
 import click
 
+from difface_cli.numbers import Finite
+
 
 def _scales(text: str | None) -> list[float] | None:
     if not text:
         return None
     try:
-        return [float(s) for s in text.split(",") if s.strip()]
-    except ValueError:
-        raise click.BadParameter(f"expected comma-separated numbers, got {text!r}",
+        return [Finite(0.0).convert(s, None, None) for s in text.split(",") if s.strip()]
+    except click.BadParameter as exc:
+        raise click.BadParameter(f"expected comma-separated finite numbers >= 0, got {text!r} ({exc.message})",
                                  param_hint="--guidance-sweep") from None
 
 
@@ -22,7 +24,7 @@ def _scales(text: str | None) -> list[float] | None:
 @click.option("--data", "data", required=True, type=click.Path(),
               help="Dataset folder: our corpus (manifest.json), VOCASet or HDTF layout.")
 @click.option("--split", default="test", show_default=True, help="train, val, test or all.")
-@click.option("--guidance", type=float, default=None, help="Guidance scale s (default: the model's).")
+@click.option("--guidance", type=Finite(0.0), default=None, help="Guidance scale s (default: the model's).")
 @click.option("--guidance-sweep", "sweep", default=None,
               help="Comma-separated scales, e.g. 0,0.25,0.5,1: one row of metrics per scale.")
 @click.option("--samples", type=click.IntRange(min=1), default=1, show_default=True,

@@ -1,13 +1,13 @@
 """``difface synth AUDIO -o OUT.usda``: a new shot with the default head, processed and attached."""
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
 import click
 
 from difface_cli.commands.process import print_summary, sampling_options, step_progress
+from difface_cli.numbers import Finite
 
 
 def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, head_asset: str | None = None,
@@ -19,14 +19,12 @@ def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, 
     """
     from difface_usd.assets import default_head
     from difface_usd.audio_io import load_audio
-    from difface_usd.errors import OutputError, StageError
+    from difface_usd.errors import OutputError
     from difface_usd.pipeline import process_stage
-    from difface_usd.stage.limits import check_overrides
+    from difface_usd.limits import check_overrides
     from difface_usd.stage.shot import write_head_asset, write_shot
 
     check_overrides(**overrides)                           # bad flags fail before anything is written
-    if not math.isfinite(start):
-        raise StageError(f"--start {start!r}: the shot's first frame must be a finite number")
     out_path = Path(out).absolute()
     if out_path.suffix not in (".usda", ".usd", ".usdc"):
         raise OutputError(f"{out_path}: the shot must be a .usda, .usd or .usdc file")
@@ -57,7 +55,7 @@ def synth_shot(audio: str, out: str, *, tcps: float = 24.0, start: float = 1.0, 
 @click.option("--output", "-o", "out", required=True, type=click.Path(dir_okay=False), help="Shot to create.")
 @click.option("--tcps", type=click.Choice(["24", "25", "30", "48", "60"]), default="24", show_default=True,
               help="The shot's timeCodesPerSecond.")
-@click.option("--start", type=float, default=1.0, show_default=True, help="First frame of the shot.")
+@click.option("--start", type=Finite(), default=1.0, show_default=True, help="First frame of the shot.")
 @click.option("--head-asset", type=click.Path(exists=True, dir_okay=False),
               help="Reference this head asset (a DiffaceFaceAPI mesh under its defaultPrim) instead of the default head.")
 @sampling_options

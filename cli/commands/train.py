@@ -5,6 +5,8 @@ import json
 
 import click
 
+from difface_cli.numbers import Finite
+
 
 def _channels(value: str | None):
     if not value:
@@ -26,13 +28,13 @@ def _channels(value: str | None):
 @click.option("--steps", type=int, default=2000, show_default=True, help="Total optimiser steps.")
 @click.option("--batch-size", type=int, default=16, show_default=True)
 @click.option("--window", type=int, help="Frames per window [default: 30 face, 288 head].")
-@click.option("--lr", type=float, default=1e-4, show_default=True)
+@click.option("--lr", type=Finite(0.0, low_open=True), default=1e-4, show_default=True)
 @click.option("--encoder", default="whisper-tiny.en", show_default=True, help="Audio encoder name.")
 @click.option("--channels", help="Trunk channels per level, e.g. 64,128,256.")
 @click.option("--styles/--no-styles", default=False, help="One style vector per training subject.")
-@click.option("--closure-weight", type=float, default=5.0, show_default=True,
+@click.option("--closure-weight", type=Finite(0.0), default=5.0, show_default=True,
               help="Face: loss weight of frames inside p/b/m phonemes (when the data has timings).")
-@click.option("--audio-dropout", type=float, default=0.1, show_default=True,
+@click.option("--audio-dropout", type=Finite(0.0, 1.0), default=0.1, show_default=True,
               help="Share of samples trained without audio (what classifier-free guidance needs).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--val-every", type=int, default=100, show_default=True)
@@ -40,7 +42,7 @@ def _channels(value: str | None):
 @click.option("--sampler", type=click.Choice(["ddpm", "ddim"]), default="ddpm", show_default=True,
               help="Default sampler written into the checkpoint.")
 @click.option("--sample-steps", type=int, default=500, show_default=True)
-@click.option("--guidance", type=float, help="Default guidance [default: 0.5 face, 1.0 head].")
+@click.option("--guidance", type=Finite(0.0), help="Default guidance [default: 0.5 face, 1.0 head].")
 @click.option("--threads", type=int, default=2, show_default=True, help="torch CPU threads.")
 @click.option("--json", "as_json", is_flag=True, help="No progress bar; print a JSON summary.")
 def command(part, data, out, init, new_style, steps, batch_size, window, lr, encoder, channels, styles,

@@ -15,8 +15,8 @@ import numpy as np
 from pxr import Usd
 
 from difface_usd.errors import EditError
+from difface_usd.limits import check_finite
 from difface_usd.stage import names
-from difface_usd.stage.limits import check_finite
 from difface_usd.stage.timing import Shot
 from difface_usd.stage.tokens import check_token
 

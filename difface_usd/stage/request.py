@@ -12,9 +12,9 @@ import numpy as np
 from pxr import Sdf, Usd, UsdGeom
 
 from difface_usd.errors import ModelError, StageError, TopologyError
+from difface_usd.limits import LIMITS, check_finite, check_number
 from difface_usd.stage import LATE_REGISTRATION, names, schemas_registered
 from difface_usd.stage.audio import ShotAudio, anchored_asset_path, read_shot_audio, spatial_audio
-from difface_usd.stage.limits import LIMITS, check_finite, check_number
 from difface_usd.stage.timing import Shot, shot_for_duration
 from difface_usd.stage.tokens import check_token
 

@@ -2,7 +2,8 @@
 
 One table for both doors: an authored schema property (named by its prim and attribute) and a
 command-line flag or ``process_stage`` keyword (named by its flag). NaN and infinity are refused
-everywhere: a NaN guidance scale once came out as a result layer of NaN points.
+everywhere: a NaN guidance scale once came out as a result layer of NaN points. numpy only, so
+the engine side, the stage side and the CLI can all use it.
 """
 from __future__ import annotations
 
@@ -54,14 +55,14 @@ def check_number(value, limit: Limit, where: str, error: type[DifaceError] = Sta
 
 def check_overrides(**overrides) -> None:
     """Refuse out-of-range per-run overrides (``guidance=``, ``--guidance``, ...) before any work,
-    like the authored values they replace."""
-    from difface_usd.stage import names
-    from difface_usd.stage.tokens import check_token
-
+    like the authored values they replace (a sampler against the schema's allowedTokens)."""
     for name, value in overrides.items():
         if value is not None and name in FLAGS:
             check_number(value, LIMITS[name], FLAGS[name])
     if overrides.get("sampler") is not None:
+        from difface_usd.stage import names
+        from difface_usd.stage.tokens import check_token
+
         check_token(overrides["sampler"], schema=names.SAMPLING_API, prop=names.SAMPLER, where="--sampler")
 
 
