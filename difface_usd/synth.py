@@ -23,11 +23,13 @@ def synth_shot(audio: str | os.PathLike, out: str | os.PathLike, *, tcps: float 
     ``stage.rig.default_rig_path``, is what the shot references)."""
     from difface_usd.assets import default_head
     from difface_usd.audio_io import load_audio
+    from difface_usd.limits import check_overrides
     from difface_usd.pipeline import process_stage
     from difface_usd.stage.output import USD_SUFFIXES, result_layer_path
     from difface_usd.stage.rig import default_rig_path, write_rig_layer
     from difface_usd.stage.shot import head_asset_path, write_head_asset, write_shot
 
+    check_overrides(**overrides)                           # bad flags fail before anything is written
     out_path = Path(out).absolute()
     if out_path.suffix not in USD_SUFFIXES:
         raise OutputError(f"{out_path}: the shot must be a {', '.join(USD_SUFFIXES)} file")

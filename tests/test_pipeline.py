@@ -177,7 +177,7 @@ def test_same_seed_bit_identical(tmp_path, tiny_model):
             for name, seed in (("a", 5), ("b", 5), ("c", 6))}
     layers = {name: Sdf.Layer.FindOrOpen(run.output) for name, run in runs.items()}
     n_frames = runs["a"].frames["/Shot/Head/Face"]["count"]
-    for path in ("/Shot/Head/Face.points", f"/Shot/Head.{ORIENT_OP}"):
+    for path in ("/Shot/Head{diffaceSample=sample0}Face.points", f"/Shot/Head{{diffaceSample=sample0}}.{ORIENT_OP}"):
         (ta, a), (tb, b), (tc, c) = (_samples(layers[n], path) for n in "abc")
         assert len(ta) == n_frames > 0 and ta == tb == tc, path
         assert a.tobytes() == b.tobytes(), path
@@ -409,7 +409,11 @@ def test_authored_output_layer_anchored_to_its_layer(tmp_path, tiny_model):
     out.default = Sdf.AssetPath("../results/take1.usdc")
     layer.Save()
     (tmp_path / "results").mkdir()
-    summary = _process(shot, tiny_model)
+    before = digest_files(tmp_path)
+    with pytest.raises(OutputError, match="/Shot/Head/Face.difface:outputLayer: .*take1.usdc lies outside"):
+        _process(shot, tiny_model)                                   # outside the shot's folder: refused
+    assert digest_files(tmp_path) == before
+    summary = _process(shot, tiny_model, output_roots=[str(tmp_path / "results")])
     assert summary.output == str(tmp_path / "results" / "take1.usdc") and os.path.isfile(summary.output)
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 import click
 
 from difface_cli.commands.process import print_summary, sampling_options, step_progress
+from difface_cli.numbers import Finite
 
 
 @click.command(name="synth")
@@ -11,7 +12,7 @@ from difface_cli.commands.process import print_summary, sampling_options, step_p
 @click.option("--output", "-o", "out", required=True, type=click.Path(dir_okay=False), help="Shot to create.")
 @click.option("--tcps", type=click.Choice(["24", "25", "30", "48", "60"]), default="24", show_default=True,
               help="The shot's timeCodesPerSecond.")
-@click.option("--start", type=float, default=1.0, show_default=True, help="First frame of the shot.")
+@click.option("--start", type=Finite(), default=1.0, show_default=True, help="First frame of the shot.")
 @click.option("--head-asset", type=click.Path(exists=True, dir_okay=False),
               help="Reference this head asset (a DiffaceFaceAPI mesh under its defaultPrim) instead of the default head.")
 @click.option("--output-mode", help="difface:output of the mesh: points (default), blendShapes or both "

@@ -11,6 +11,7 @@ from dataclasses import fields
 import click
 
 from difface_cli.commands.process import SAMPLERS
+from difface_cli.numbers import Finite
 from difface_usd.engine.checkpoints import PARTS
 from difface_usd.engine.training import TrainConfig   # the engine first: it sets the OpenMP policy before torch
 
@@ -62,20 +63,20 @@ def _train_bar(enabled: bool, part: str):
 @_default("steps", type=int, help="Total optimiser steps.")
 @_default("batch_size", type=int)
 @click.option("--window", type=int, help=f"Frames per window [default: {FACE.window} face, {HEAD.window} head].")
-@_default("lr", type=float)
+@_default("lr", type=Finite(0.0, low_open=True))
 @_default("encoder", help="Audio encoder name.")
 @click.option("--channels", help="Trunk channels per level, e.g. 64,128,256 [default: the part's].")
 @click.option("--styles/--no-styles", default=DEFAULTS["styles"], help="One style vector per training subject.")
-@_default("closure_weight", type=float,
+@_default("closure_weight", type=Finite(0.0),
           help="Face: loss weight of frames inside p/b/m phonemes (when the data has timings).")
-@_default("audio_dropout", type=float,
+@_default("audio_dropout", type=Finite(0.0, 1.0),
           help="Share of samples trained without audio (what classifier-free guidance needs).")
 @_default("seed", type=int)
 @_default("val_every", type=int)
 @_default("save_every", type=int)
 @_default("sampler", type=SAMPLERS, help="Default sampler written into the checkpoint.")
 @_default("sample_steps", type=int)
-@click.option("--guidance", type=float,
+@click.option("--guidance", type=Finite(0.0),
               help=f"Default guidance [default: {FACE.guidance} face, {HEAD.guidance} head].")
 @click.option("--threads", type=int, default=2, show_default=True, help="torch CPU threads.")
 @click.option("--json", "as_json", is_flag=True, help="No progress bar; print a JSON summary.")

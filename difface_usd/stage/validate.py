@@ -1,8 +1,9 @@
 """``difface validate``: USD's own validators plus the difface contract, one problem per line.
 
 Our checks reuse the reader, so validation and processing cannot disagree: the audio resolves and
-decodes, the APIs sit on the right prim types, keyframes fall inside the shot, the mesh matches
-the model, and a result layer attached as a sublayer can actually override the animation.
+decodes, settings are finite, in range and allowed tokens, the APIs sit on the right prim types,
+keyframes fall inside the shot, the mesh matches the model, a result layer attached as a sublayer
+can actually override the animation, and the newest result in the stack is the one that shows.
 """
 from __future__ import annotations
 
@@ -11,6 +12,8 @@ from dataclasses import dataclass
 from pxr import Usd, UsdValidation
 
 from difface_usd.errors import DiffaceError
+from difface_usd.stage import names
+from difface_usd.stage.composition import result_layers_for, shadows
 from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import shadowing_opinions
 from difface_usd.stage.models import face_config
@@ -70,6 +73,17 @@ def _topology(target: Target, model: str | None, retargetable: bool = False) -> 
     return []
 
 
+def _shadowed_result(stage: Usd.Stage, target: Target) -> list[Problem]:
+    """The newest result layer of ``target`` in the stack must be what the composed stage shows."""
+    results = result_layers_for(stage, target.driver)
+    if not results:
+        return []
+    props = ([(f"{target.face.path}.points", target.shot.start)] if target.face else []) + \
+            ([(f"{target.head.path}.{names.ORIENT_OP}", target.shot.start)] if target.head else [])
+    return [Problem("error", shadow.prop.rsplit(".", 1)[0], str(shadow).split(": ", 1)[1], "difface:ShadowedResult")
+            for shadow in shadows(stage, results[0], props)]
+
+
 def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem]:
     faces, heads, wrong = api_prims(stage)
     problems = [Problem("error", *_split(m), "difface:ApiPrimType") for m in wrong]
@@ -88,7 +102,7 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
         except DiffaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Target"))
             continue
-        problems += _topology(target, model, face is not None and weights_only(face))
+        problems += _topology(target, model, face is not None and weights_only(face)) + _shadowed_result(stage, target)
         try:
             read_edits([p for p in (face, head) if p is not None], target.shot,
                        len(target.face.rest) if target.face else None, set())
