@@ -14,6 +14,7 @@ import click
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("synth", "Make a new shot from an audio file and process it."),
     "process": ("process", "Run face and head diffusion on a stage and write a result layer."),
+    "edit": ("edit", "Author edits on a shot: keyframes and in-betweens, each its own layer."),
     "validate": ("validate", "Check a stage against the difface contract."),
     "preview": ("preview", "Render the composed stage to EXR frames, proxies and a movie."),
     "demo": ("demo", "Synthesize, process and render the bundled clip."),
