@@ -22,6 +22,11 @@ PARTS = ("face", "head")
 # How far (seconds) an edit's correction reaches around each known frame (sampling.EditBlend):
 # lips move phone by phone, so a face keyframe reaches about one syllable; the head moves slowly.
 EDIT_BLEND_S = {"face": 0.2, "head": 0.5}
+# Gaps between known frames up to this long (seconds) are bridged: corrections hand over across
+# the whole gap, so a face keyframe inside a short edit range does not fade out in a step. The
+# head model sees its known frames (GMD) and keeps its measured blend.
+EDIT_BRIDGE_S = {"face": 1.0, "head": 0.0}
+EDIT_BLEND_EVERY_STEP = {"face": False, "head": True}
 
 
 @dataclass
@@ -279,7 +284,9 @@ class _Job:
         x = sample(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
                    guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
                    mask=torch.from_numpy(self.mask) if edited else None, style=self.style,
-                   blend_frames=self.blend_s * lm.fps, bounds=lm.bounds, progress=progress)
+                   blend_frames=self.blend_s * lm.fps, bridge_frames=EDIT_BRIDGE_S[lm.part] * lm.fps,
+                   blend_every_step=EDIT_BLEND_EVERY_STEP[lm.part],
+                   bounds=lm.bounds, progress=progress)
         out = lm.from_model_space(x, self.template)
         if edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip
@@ -291,7 +298,7 @@ class _Job:
         return {"model": str(self.lm.path), "model_sha256": self.lm.sha256, "sampler": self.sampler,
                 "steps": self.steps, "guidance": self.guidance, "seed": seed,
                 "audio_encoder": self.lm.encoder_spec[0], "style": self.style_name,
-                "edit_blend_s": self.blend_s}
+                "edit_blend_s": self.blend_s, "edit_bridge_s": EDIT_BRIDGE_S[self.lm.part]}
 
 
 def _style_tensor(lm: LoadedModel, style: str | None, samples: int) -> torch.Tensor | None:

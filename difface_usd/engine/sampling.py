@@ -79,13 +79,25 @@ class EditBlend:
     ``c(d) = (1 + cos(pi d / radius)) / 2`` for d < radius, else 0: continuous, equal to the
     known frame's own correction there, zero slope at both ends, and gone beyond ``radius``
     frames (so long gaps keep the model's own motion). ``radius = 0``: plain pasting.
+
+    A gap between two known frames at most ``bridge`` frames long is bridged instead: the two
+    corrections hand over across the whole gap, ``(1 - S) delta_l + S delta_r``. A keyframe far from
+    the current animation (a jaw opened by 17 mm) inside a short range otherwise fades out within
+    ``radius`` frames, a drop of 8-15 mm a frame where the model's own motion is 1-8 mm.
     """
 
-    def __init__(self, mask: torch.Tensor, radius: float):
+    def __init__(self, mask: torch.Tensor, radius: float, bridge: float = 0.0, every_step: bool = True):
+        self.every_step = every_step
         n = mask.shape[0]
         t = torch.arange(n)
         self.known = torch.nonzero(mask).squeeze(1)                   # [K] known frame indices
         k = self.known.shape[0]
+        # A lone keyframe's own x0 is pulled toward the key pasted into x_t, so the correction the
+        # final blend spreads is measured against its unknown neighbours' x0 instead.
+        inner = (self.known > 0) & (self.known < n - 1)
+        lone = inner.clone()
+        lone[inner] = ~mask[self.known[inner] - 1] & ~mask[self.known[inner] + 1]
+        self.lone = lone if not every_step else torch.zeros_like(lone)
         left = torch.searchsorted(self.known, t, right=True) - 1      # last known <= t, -1: none
         right = torch.searchsorted(self.known, t)                     # first known >= t, K: none
         has_l, has_r = left >= 0, right < k
@@ -102,6 +114,8 @@ class EditBlend:
         smooth = lam * lam * (3 - 2 * lam)
         w_l = falloff(dl) * (1 - smooth) * has_l
         w_r = falloff(dr) * smooth * has_r
+        bridged = has_l & has_r & (dl + dr <= bridge)
+        w_l, w_r = torch.where(bridged, 1 - smooth, w_l), torch.where(bridged, smooth, w_r)
         w_l[mask], w_r[mask] = 1.0, 0.0                               # a known frame takes its own
         self.w_l, self.w_r = w_l.float()[:, None], w_r.float()[:, None]
 
@@ -132,9 +146,11 @@ class DataSpaceState:
                           for sl in _chunks(self.x.shape[1])], dim=1)
 
     def step(self, h: torch.Tensor, step: Step) -> None:
-        delta = _known_corrections(self.model, h, self.known, self.blend, self.box)
+        final = step.c_xt == 0.0 and step.sigma == 0.0             # this step returns x0 itself
+        blend = self.blend if self.blend is not None and (self.blend.every_step or final) else None
+        delta = _known_corrections(self.model, h, self.known, blend, self.box)
         for sl in _chunks(self.x.shape[1]):
-            x0 = _edited_x0(self.model, h, sl, self.box, self.known, self.mask, self.blend, delta)
+            x0 = _edited_x0(self.model, h, sl, self.box, self.known, self.mask, blend, delta)
             xs = self.x[:, sl]
             xs.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
             if step.sigma > 0.0:
@@ -170,7 +186,7 @@ class EncoderSpaceState:
             return                                   # the last step returns x0 itself: decode it
         w0 = _clamp(torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix.T).view_as(self.u), self.u_box)
         if self.mask is not None:
-            if self.blend is not None:
+            if self.blend is not None and self.blend.every_step:
                 k = self.blend.known
                 self.blend.apply(w0, self.known_u[None, k] - w0[:, k])
             torch.where(self.mask[None, :, None], self.known_u[None], w0, out=w0)
@@ -192,7 +208,12 @@ def _known_corrections(model: Denoiser, h: torch.Tensor, known, blend: EditBlend
     only those frames are decoded); None without a blend."""
     if blend is None:
         return None
-    return known[None, blend.known] - _clamp(model.decode_frames(h[:, blend.known]), box)
+    x0 = _clamp(model.decode_frames(h[:, blend.known]), box)
+    if blend.lone.any():
+        lone = blend.known[blend.lone]
+        x0[:, blend.lone] = 0.5 * (_clamp(model.decode_frames(h[:, lone - 1]), box)
+                                   + _clamp(model.decode_frames(h[:, lone + 1]), box))
+    return known[None, blend.known] - x0
 
 
 def _edited_x0(model: Denoiser, h: torch.Tensor, sl: slice, box, known, mask, blend, delta) -> torch.Tensor:
@@ -228,21 +249,22 @@ def sample(model: Denoiser, cond: Condition, scheduler: Scheduler, *, steps: int
            out_features: int, guidance: float, generator: torch.Generator,
            known: torch.Tensor | None = None, mask: torch.Tensor | None = None,
            style: torch.Tensor | None = None, x_T: torch.Tensor | None = None,
-           blend_frames: float = 0.0, bounds: dict | None = None, space: str = "auto",
+           blend_frames: float = 0.0, bridge_frames: float = 0.0, blend_every_step: bool = True, bounds: dict | None = None, space: str = "auto",
            progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
     """Draw ``samples`` sequences ``[samples, T, out_features]`` in the model's normalised space.
 
     ``known [T, out]`` and ``mask [T]`` (bool): frames under the mask are replaced in the predicted
     x0 before every posterior step (and, for the head model, pasted clean into its input with
     flag 1), so the result equals ``known`` there exactly; ``blend_frames`` > 0 spreads each
-    correction over that many frames around its known frame (``EditBlend``). ``bounds``: the
+    correction over that many frames around its known frame, ``bridge_frames`` hands corrections
+    over across gaps between known frames up to that long (``EditBlend``). ``bounds``: the
     checkpoint's ``bounds.*`` tensors (see the module docstring). ``x_T``: optional starting noise
     ``[samples, T, out]`` (default: drawn from ``generator``). ``space``: ``"encoder"``, ``"data"``
     or ``"auto"`` (encoder space whenever the model's input is linear).
     """
     n = cond.n_frames
     mask = None if mask is None else mask.bool()
-    blend = EditBlend(mask, blend_frames) if mask is not None and mask.any() and blend_frames > 0 else None
+    blend = EditBlend(mask, blend_frames, bridge_frames, blend_every_step) if mask is not None and mask.any() and blend_frames > 0 else None
     use_encoder = model.linear_input if space == "auto" else space == "encoder"
     if use_encoder:
         if x_T is not None:
