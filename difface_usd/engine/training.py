@@ -30,6 +30,10 @@ CLOSURE_PHONEMES = {"p", "b", "m"}   # bilabials: the short closures plain MSE s
 HEAD_STD_FLOOR = 1e-3
 
 
+# Fine-tuning a new style: which parameters train (prefixes of their names; "" = all).
+TUNE_MODES = {"style": ("style.",), "style+decoder": ("style.", "decoder."), "full": ("",)}
+
+
 @dataclass
 class TrainConfig:
     part: str                              # "face" or "head"
@@ -54,8 +58,11 @@ class TrainConfig:
     seed: int = 0
     init: str | None = None                # fine-tune from this checkpoint
     new_style: str | None = None           # with init: add this style, train only style + decoder
+    tune: str = "style+decoder"            # with new_style: what trains (TUNE_MODES)
 
     def __post_init__(self):
+        if self.tune not in TUNE_MODES:
+            raise ValueError(f"tune must be one of {', '.join(TUNE_MODES)}, got {self.tune!r}")
         if self.part not in PARTS:
             raise ValueError(f"part must be one of {', '.join(PARTS)}, got {self.part!r}")
         if self.window is None:
@@ -330,7 +337,7 @@ def _fresh(cfg: TrainConfig, train_clips: Sequence[Clip]) -> _Start:
 
 def _fine_tune(cfg: TrainConfig, fps: float) -> _Start:
     """The ``cfg.init`` checkpoint with its encoder, normalisation and schedule (and, with
-    ``cfg.new_style``, one more style row: only the styles and the decoder then train)."""
+    ``cfg.new_style``, one more style row: only what ``cfg.tune`` names then trains)."""
     from .audio import get_encoder
 
     model, base, extra = load_model(cfg.init)
@@ -346,7 +353,7 @@ def _fine_tune(cfg: TrainConfig, fps: float) -> _Start:
             fixed_style = _add_style(model)
         styles.append(cfg.new_style)
         for name, p in model.named_parameters():
-            p.requires_grad_(name.startswith(("style.", "decoder.")))
+            p.requires_grad_(name.startswith(TUNE_MODES[cfg.tune]))
     encoder = get_encoder(base["audio_encoder"]["name"], **base["audio_encoder"]["config"])
     return _Start(cfg=cfg, model=model, audio_encoder=encoder, norm=base["normalisation"], styles=styles, extra=extra,
                   base=base, fixed_style=fixed_style)

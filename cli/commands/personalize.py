@@ -1,0 +1,57 @@
+"""``difface personalize TAKE.usda ... --out MODEL_DIR``: fine-tune the face model on an actor's takes."""
+from __future__ import annotations
+
+import json
+from contextlib import contextmanager
+
+import click
+
+from difface_usd.engine.training import TUNE_MODES
+
+
+@contextmanager
+def _training_bar(enabled: bool):
+    """A ``progress(step, total, loss, val)`` callback drawing one rich bar (None when quiet)."""
+    if not enabled:
+        yield None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("personalize"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+                  TimeRemainingColumn()) as bar:
+        task = bar.add_task("train", total=None, info="")
+
+        def report(step: int, total: int, loss: float, val) -> None:
+            info = f"loss {loss:.4f}" + (f" val {val:.4f}" if val is not None else "")
+            bar.update(task, completed=step, total=total, info=info)
+
+        yield report
+
+
+@click.command(name="personalize")
+@click.argument("takes", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--prim", metavar="PATH", help="The tracked face mesh in each take (default: the only animated mesh).")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Model folder to write (or resume).")
+@click.option("--name", default="actor", show_default=True, help="Style name a shot selects with difface:style.")
+@click.option("--steps", type=click.IntRange(min=1), default=300, show_default=True, help="Fine-tuning steps.")
+@click.option("--mode", type=click.Choice(list(TUNE_MODES)), default="style+decoder",
+              show_default=True, help="What trains: the new style vector, plus the decoder, or everything.")
+@click.option("--model", "base", type=click.Path(exists=True), help="Model folder to start from (default: shipped).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print one machine-readable summary, no progress.")
+def command(takes, prim, out, name, steps, mode, base, seed, as_json):
+    """Fine-tune the face model on TAKES (USD files: time-sampled points + the recorded line)."""
+    from difface_usd.personalize import PersonalizeRequest, model_folder_hint, personalize
+
+    request = PersonalizeRequest(takes=list(takes), out=out, prim=prim, name=name, steps=steps, mode=mode,
+                                 base=base, seed=seed)
+    with _training_bar(not as_json) as progress:
+        summary = personalize(request, progress=progress)
+    if as_json:
+        click.echo(json.dumps(summary.as_dict(), indent=2, sort_keys=True))
+        return
+    click.echo(f"wrote {summary.model} (style {summary.style!r}, {summary.train_seconds:.1f} s trained, "
+               f"{summary.val_seconds:.1f} s held out, val loss {summary.val_loss})")
+    for which, figures in summary.validation.items():
+        click.echo(f"  {which}: " + ", ".join(f"{k} {v:.3f}" for k, v in sorted(figures.items())))
+    click.echo(model_folder_hint(summary))

@@ -1,0 +1,147 @@
+"""Read a take for personalisation: a tracked or animated face mesh (time-sampled points) and its
+recorded line (the mesh's ``difface:audio`` target, else the take's only SpatialAudio prim).
+
+Every check runs here, where the take enters, so ``difface personalize`` writes nothing for a bad
+take. The mesh must have the model's topology; a mesh bound to the model through the character
+binding (#9) is the seam marked in ``_model_points`` below.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from pxr import Sdf, Usd, UsdGeom, UsdMedia
+
+from difface_usd.errors import AudioError, StageError, TopologyError
+from difface_usd.stage import names
+from difface_usd.stage.audio import ShotAudio, read_shot_audio, spatial_audio
+from difface_usd.stage.stage_io import open_stage
+from difface_usd.stage.timing import resample_frames
+from difface_usd.topology import MAX_STRETCH, neighbour_stretch
+
+MIN_TAKE_S = 3.0
+
+
+@dataclass
+class Take:
+    """One take on the model's frame grid."""
+
+    file: str
+    prim: str
+    fps: float                  # the model's frame rate the vertices are resampled to
+    vertices: np.ndarray        # [F, V, 3] float32, metres, the mesh's local space
+    rest: np.ndarray            # [V, 3] the mesh's untimed points (else its first frame)
+    audio: ShotAudio
+
+    @property
+    def seconds(self) -> float:
+        return self.vertices.shape[0] / self.fps
+
+
+def _mesh(stage: Usd.Stage, prim: str | None, file: str) -> Usd.Prim:
+    if prim is not None:
+        found = stage.GetPrimAtPath(prim)
+        if not found or not found.IsA(UsdGeom.Mesh):
+            raise StageError(f"{file}:{prim}: no Mesh prim there")
+        return found
+    animated = [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)
+                and UsdGeom.Mesh(p).GetPointsAttr().GetNumTimeSamples() > 0]
+    if len(animated) != 1:
+        listed = ", ".join(str(p.GetPath()) for p in animated) or "none"
+        raise StageError(f"{file}: {len(animated)} meshes with time-sampled points ({listed}); choose one with --prim")
+    return animated[0]
+
+
+def _audio(stage: Usd.Stage, mesh: Usd.Prim, file: str) -> ShotAudio:
+    rel = mesh.GetRelationship(names.AUDIO_REL)
+    targets = rel.GetForwardedTargets() if rel else []
+    if targets:
+        return read_shot_audio(spatial_audio(stage, targets[0], str(mesh.GetPath())))
+    prims = [p for p in stage.Traverse() if p.IsA(UsdMedia.SpatialAudio)]
+    if len(prims) != 1:
+        raise AudioError(f"{file}: {len(prims)} SpatialAudio prims and no {names.AUDIO_REL} on {mesh.GetPath()}; "
+                         f"point {names.AUDIO_REL} at the take's line")
+    return read_shot_audio(UsdMedia.SpatialAudio(prims[0]))
+
+
+def _model_points(mesh: Usd.Prim, points: np.ndarray, template: np.ndarray, where: str) -> np.ndarray:
+    """The take's points on the model's vertices. Today: the model's own topology only.
+    Seam for the character binding (#9): a bound mesh maps through
+    ``difface_usd.stage.binding.read_binding(mesh)`` here."""
+    n = template.shape[0]
+    if points.shape[1] != n:
+        raise TopologyError(f"{where}: mesh has {points.shape[1]} points; the face model has {n} and the mesh "
+                            "has no character binding to it")
+    stretch = neighbour_stretch(template, points[0])
+    if stretch > MAX_STRETCH:
+        raise TopologyError(f"{where}: mesh has the model's {n} points but not its vertex order "
+                            f"(neighbours {stretch:.0f}x farther apart)")
+    return points
+
+
+def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim: str | None = None) -> Take:
+    """The take in ``path``, checked: animated points (finite), model topology, audio in sync, long enough."""
+    file = os.path.abspath(os.fspath(path))
+    stage = open_stage(file)
+    mesh = _mesh(stage, prim, file)
+    where = f"{file}:{mesh.GetPath()}"
+    attr = UsdGeom.Mesh(mesh).GetPointsAttr()
+    times = attr.GetTimeSamples()
+    if len(times) < 2:
+        raise StageError(f"{where}: points have {len(times)} time samples; a take needs animated points")
+    tcps = stage.GetTimeCodesPerSecond()
+    grid = np.arange(times[0], times[-1] + 0.5)
+    if len(grid) != len(times) or not np.allclose(grid, times):
+        raise StageError(f"{where}: points are not sampled on every frame from {times[0]:g} to {times[-1]:g}")
+    points = np.stack([np.asarray(attr.Get(t), dtype=np.float32) for t in times])
+    if not np.all(np.isfinite(points)):
+        bad = int(np.argwhere(~np.isfinite(points).all(axis=(1, 2)))[0, 0])
+        raise StageError(f"{where}: points at time {times[bad]:g} hold NaN or infinite values")
+    points = _model_points(mesh, points, template, where)
+    seconds = len(times) / tcps
+    if seconds < MIN_TAKE_S:
+        raise StageError(f"{where}: the take is {seconds:.2f} s long; personalising needs at least {MIN_TAKE_S:g} s")
+    audio = _audio(stage, mesh, file)
+    # The animation starts at its first sample; the audio must play from there to its last frame.
+    lead = (times[0] - audio.start) / tcps
+    if lead < -1.0 / tcps:
+        raise AudioError(f"{audio.file}: starts at frame {audio.start:g}, after the animation ({times[0]:g}) of {where}")
+    if audio.duration - max(lead, 0.0) < seconds - 1.0 / tcps:
+        raise AudioError(f"{audio.file}: {audio.duration - max(lead, 0.0):.3f} s of audio for {seconds:.3f} s of "
+                         f"animation on {where} (more than a frame short)")
+    if lead > 0:
+        first = int(round(lead * audio.sample_rate))
+        audio = ShotAudio(audio.prim, audio.file, audio.samples[first:], audio.sample_rate, float(times[0]),
+                          audio.media_offset + lead, audio.sha256)
+    n_model = int(round(seconds * fps))
+    vertices = resample_frames(points, tcps, fps, n_model).astype(np.float32)
+    rest_value = attr.Get(Usd.TimeCode.Default())
+    rest = np.asarray(rest_value, np.float32) if rest_value is not None and len(rest_value) == points.shape[1] \
+        else points[0]
+    return Take(file, str(mesh.GetPath()), fps, vertices, rest, audio)
+
+
+def write_take(path: str | os.PathLike, *, vertices: np.ndarray, faces: np.ndarray, tcps: float, audio: str,
+               start: float = 1.0, rest: np.ndarray | None = None) -> None:
+    """A take file as a studio exports one: ``/Take/Face`` with time-sampled points on frames
+    ``start``.., ``/Take/Audio`` a SpatialAudio of ``audio`` (for tests, scripts and tutorials)."""
+    from difface_usd.stage.layers import atomic_export, relative_asset_path
+
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    stage = Usd.Stage.Open(layer)
+    stage.SetTimeCodesPerSecond(tcps)
+    stage.SetFramesPerSecond(tcps)
+    stage.SetStartTimeCode(start)
+    stage.SetEndTimeCode(start + len(vertices) - 1)
+    mesh = UsdGeom.Mesh.Define(stage, "/Take/Face")
+    mesh.GetFaceVertexCountsAttr().Set(np.full(len(faces), 3, np.int32))
+    mesh.GetFaceVertexIndicesAttr().Set(np.asarray(faces, np.int32).ravel())
+    if rest is not None:
+        mesh.GetPointsAttr().Set(np.asarray(rest, np.float32))
+    for i, frame in enumerate(vertices):
+        mesh.GetPointsAttr().Set(np.asarray(frame, np.float32), start + i)
+    sound = UsdMedia.SpatialAudio.Define(stage, "/Take/Audio")
+    sound.GetFilePathAttr().Set(relative_asset_path(layer, audio, base=os.path.dirname(os.path.abspath(path))))
+    sound.GetStartTimeAttr().Set(start)
+    atomic_export(layer, path)
