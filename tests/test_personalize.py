@@ -1,0 +1,108 @@
+"""`difface personalize` on real take files: a model folder a shot selects, refusals that write nothing."""
+import json
+
+import numpy as np
+import pytest
+import soundfile as sf
+from click.testing import CliRunner
+from pxr import Usd
+
+from difface_cli.main import cli
+from difface_usd.errors import AudioError, StageError, TopologyError
+from difface_usd.personalize import PersonalizeRequest, personalize
+from difface_usd.stage.take import write_take
+from helpers_engine import make_clip
+from helpers_usd import N_VERTICES, digest_files, tiny_faces, tiny_model, tiny_shot  # noqa: F401
+
+
+def _take(folder, *, seconds=4.0, audio_seconds=None, vertices=None, name="take", tcps=30.0):
+    clip = make_clip(3, N_VERTICES, max(seconds, audio_seconds or 0), subject="new")
+    n_audio = int(round((audio_seconds or seconds) * clip.sample_rate))
+    sf.write(str(folder / f"{name}.wav"), clip.audio[:n_audio], clip.sample_rate)
+    frames = clip.vertices[: int(round(seconds * 30))] if vertices is None else vertices
+    if tcps != 30.0:
+        from difface_usd.stage.timing import resample_frames
+        frames = resample_frames(frames, 30.0, tcps, int(round(len(frames) / 30.0 * tcps)))
+    write_take(folder / f"{name}.usda", vertices=frames, faces=tiny_faces(), tcps=tcps,
+               audio=str(folder / f"{name}.wav"), rest=clip.template)
+    return folder / f"{name}.usda"
+
+
+def test_personalize_writes_a_model_folder_a_shot_selects(tmp_path, tiny_model):
+    take = _take(tmp_path, tcps=24.0)
+    out = tmp_path / "actor_model"
+    seen = []
+    summary = personalize(PersonalizeRequest([str(take)], str(out), name="newbie", steps=6, base=str(tiny_model)),
+                          progress=lambda step, total, loss, val: seen.append((step, total)))
+    assert seen[-1] == (6, 6) and len(seen) == 6
+    assert summary.takes[0]["seconds"] == pytest.approx(4.0) and summary.val_seconds == pytest.approx(1.0)
+    assert set(summary.validation) == {"generalised", "personalised"} and summary.val_loss is not None
+    face = json.loads((out / "face.json").read_text())
+    assert face["styles"][-1] == "newbie" and (out / "head.safetensors").is_file()
+    assert json.loads((out / "personalize.json").read_text())["style"] == "newbie"
+
+    shot = tiny_shot(tmp_path / "shot")                       # a shot selects it: difface:model + difface:style
+    stage = Usd.Stage.Open(str(shot))
+    mesh = stage.GetPrimAtPath("/Shot/Head/Face")
+    from pxr import Sdf
+    mesh.CreateAttribute("difface:model", Sdf.ValueTypeNames.Asset, False, Sdf.VariabilityUniform).Set(str(out))
+    mesh.CreateAttribute("difface:style", Sdf.ValueTypeNames.String, False, Sdf.VariabilityUniform).Set("newbie")
+    stage.GetRootLayer().Save()
+    from difface_usd.pipeline import process_stage
+    result = process_stage(shot)
+    engine = dict(Sdf.Layer.FindOrOpen(result.output).customLayerData["difface"])["targets"]["/Shot/Head/Face"]
+    assert engine["engine"]["parts"]["face"]["style"] == "newbie"
+
+
+def test_resume_and_json(tmp_path, tiny_model):
+    take = _take(tmp_path)
+    out = tmp_path / "m"
+    personalize(PersonalizeRequest([str(take)], str(out), steps=4, base=str(tiny_model)))
+    run = CliRunner().invoke(cli, ["personalize", str(take), "--out", str(out), "--steps", "6", "--model",
+                                   str(tiny_model), "--json"], catch_exceptions=False)
+    assert run.exit_code == 0, run.output
+    summary = json.loads(run.output)
+    assert summary["steps"] == 6 and json.loads((out / "face.json").read_text())["training"]["completed_steps"] == 6
+
+
+@pytest.mark.parametrize("make,error,match", [
+    (lambda d: _take(d, seconds=2.5), StageError, "at least 3 s"),
+    (lambda d: _take(d, seconds=4.0, audio_seconds=3.5), AudioError, "more than a frame short"),
+    (lambda d: _take(d, vertices=make_clip(3, N_VERTICES + 2, 4.0).vertices), TopologyError, "no character binding"),
+])
+def test_bad_takes_are_refused_and_nothing_written(tmp_path, tiny_model, make, error, match):
+    take = make(tmp_path)
+    before = digest_files(tmp_path)
+    with pytest.raises(error, match=match):
+        personalize(PersonalizeRequest([str(take)], str(tmp_path / "m"), steps=2, base=str(tiny_model)))
+    assert digest_files(tmp_path) == before and not (tmp_path / "m").exists()
+
+
+def test_nan_and_static_points_are_refused(tmp_path, tiny_model):
+    frames = make_clip(3, N_VERTICES, 4.0).vertices.copy()
+    frames[50, 3, 0] = np.nan
+    take = _take(tmp_path, vertices=frames)
+    with pytest.raises(StageError, match="NaN"):
+        personalize(PersonalizeRequest([str(take)], str(tmp_path / "m"), steps=2, base=str(tiny_model)))
+    static = Usd.Stage.Open(str(take))
+    attr = static.GetPrimAtPath("/Take/Face").GetAttribute("points")
+    attr.Clear()
+    attr.Set(frames[0])
+    static.GetRootLayer().Export(str(tmp_path / "static.usda"))
+    with pytest.raises(StageError, match="0 meshes with time-sampled points"):
+        personalize(PersonalizeRequest([str(tmp_path / "static.usda")], str(tmp_path / "m"), steps=2,
+                                       base=str(tiny_model)))
+    with pytest.raises(StageError, match="time samples"):
+        personalize(PersonalizeRequest([str(tmp_path / "static.usda")], str(tmp_path / "m"), prim="/Take/Face",
+                                       steps=2, base=str(tiny_model)))
+    assert not (tmp_path / "m").exists()
+
+
+def test_cli_refusal_is_one_line(tmp_path, tiny_model):
+    import subprocess
+    import sys
+    take = _take(tmp_path, seconds=2.0)
+    run = subprocess.run([sys.executable, "-m", "difface_cli.main", "personalize", str(take), "--out",
+                          str(tmp_path / "m"), "--model", str(tiny_model)], capture_output=True, text=True)
+    assert run.returncode == 2 and run.stderr.startswith("difface: error: ") and "3 s" in run.stderr
+    assert not (tmp_path / "m").exists()
