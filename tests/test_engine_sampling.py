@@ -177,3 +177,38 @@ def test_bounds_keep_the_prediction_in_the_box_but_known_frames_exact(space):
     assert free[:, ~mask].abs().max() > 0.01                 # the box really bites
     assert boxed[:, ~mask].abs().max() <= 0.01 + 1e-7
     assert torch.equal(boxed[:, mask], known[mask].expand(2, -1, -1))
+
+
+def test_edit_blend_bridges_short_gaps_and_finds_lone_keys():
+    mask = torch.zeros(100, dtype=torch.bool)
+    mask[[10, 20, 60]] = True
+    mask[80:90] = True
+    b = EditBlend(mask, radius=4, bridge=15, every_step=False)
+    w_l, w_r = b.w_l[:, 0], b.w_r[:, 0]
+    # 10..20 (10 frames) is bridged: the corrections hand over across the whole gap, summing to 1
+    torch.testing.assert_close(w_l[11:20] + w_r[11:20], torch.ones(9))
+    lam = torch.arange(1, 10, dtype=torch.float32) / 10
+    torch.testing.assert_close(w_r[11:20], lam * lam * (3 - 2 * lam))
+    # 20..60 (40 frames) is not: each correction fades out within the radius
+    assert w_l[24:57].eq(0).all() and w_r[24:57].eq(0).all()
+    # lone keys (both neighbours unknown) are measured against their neighbours; a kept run is not
+    assert b.lone.tolist() == [True, True, True] + [False] * 10
+    assert not EditBlend(mask, radius=4, bridge=15).lone.any()          # per-step blending: own x0
+
+
+@pytest.mark.parametrize("space", ["encoder", "data"])
+def test_final_only_blend_leaves_the_trajectory_to_the_paste(space):
+    """With ``blend_every_step=False`` every step but the last is the paste-only trajectory, so the
+    result differs from paste-only only by the final (smooth, local) correction."""
+    m, cond, _ = _setup(frames=60)
+    known = torch.randn(60, 60, generator=torch.Generator().manual_seed(5)) * 3
+    mask = torch.zeros(60, dtype=torch.bool)
+    mask[[5, 30]] = True
+    kw = dict(sampler="ddim", known=known, mask=mask, space=space)
+    pasted = _run(m, cond, blend_frames=0.0, **kw)
+    final = _run(m, cond, blend_frames=4.0, blend_every_step=False, **kw)
+    assert torch.equal(final[:, mask], pasted[:, mask])
+    far = torch.ones(60, dtype=torch.bool)
+    far[1:10], far[26:35] = False, False
+    assert torch.equal(final[:, far], pasted[:, far])                    # beyond the radius: untouched
+    assert not torch.equal(final[:, 6], pasted[:, 6])

@@ -2,8 +2,8 @@
 recorded line (the mesh's ``difface:audio`` target, else the take's only SpatialAudio prim).
 
 Every check runs here, where the take enters, so ``difface personalize`` writes nothing for a bad
-take. The mesh must have the model's topology; a mesh bound to the model through the character
-binding (#9) is the seam marked in ``_model_points`` below.
+take. The mesh must have the model's topology, or carry a character binding to it (#9: read
+through ``difface_usd.stage.binding.read_binding`` when that module is in the build; ``_to_model``).
 """
 from __future__ import annotations
 
@@ -65,19 +65,30 @@ def _audio(stage: Usd.Stage, mesh: Usd.Prim, file: str) -> ShotAudio:
     return read_shot_audio(UsdMedia.SpatialAudio(prims[0]))
 
 
-def _model_points(mesh: Usd.Prim, points: np.ndarray, template: np.ndarray, where: str) -> np.ndarray:
-    """The take's points on the model's vertices. Today: the model's own topology only.
-    Seam for the character binding (#9): a bound mesh maps through
-    ``difface_usd.stage.binding.read_binding(mesh)`` here."""
+def _bound(mesh: Usd.Prim):
+    """The mesh's character binding (#9) once that module is in the build, else None."""
+    try:
+        from difface_usd.stage.binding import read_binding
+    except ImportError:
+        return None
+    return read_binding(mesh)
+
+
+def _to_model(mesh: Usd.Prim, points: np.ndarray, template: np.ndarray, where: str):
+    """A map from the take's points to the model's vertices: identity for the model's own
+    topology, the character binding's ``to_template`` for a bound mesh."""
     n = template.shape[0]
     if points.shape[1] != n:
-        raise TopologyError(f"{where}: mesh has {points.shape[1]} points; the face model has {n} and the mesh "
-                            "has no character binding to it")
+        binding = _bound(mesh)
+        if binding is None:
+            raise TopologyError(f"{where}: mesh has {points.shape[1]} points; the face model has {n} and the mesh "
+                                "has no character binding to it")
+        return lambda p: np.asarray(binding.to_template(p), np.float32)
     stretch = neighbour_stretch(template, points[0])
     if stretch > MAX_STRETCH:
         raise TopologyError(f"{where}: mesh has the model's {n} points but not its vertex order "
                             f"(neighbours {stretch:.0f}x farther apart)")
-    return points
+    return lambda p: p
 
 
 def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim: str | None = None) -> Take:
@@ -98,7 +109,7 @@ def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim
     if not np.all(np.isfinite(points)):
         bad = int(np.argwhere(~np.isfinite(points).all(axis=(1, 2)))[0, 0])
         raise StageError(f"{where}: points at time {times[bad]:g} hold NaN or infinite values")
-    points = _model_points(mesh, points, template, where)
+    to_model = _to_model(mesh, points, template, where)
     seconds = len(times) / tcps
     if seconds < MIN_TAKE_S:
         raise StageError(f"{where}: the take is {seconds:.2f} s long; personalising needs at least {MIN_TAKE_S:g} s")
@@ -115,11 +126,11 @@ def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim
         audio = ShotAudio(audio.prim, audio.file, audio.samples[first:], audio.sample_rate, float(times[0]),
                           audio.media_offset + lead, audio.sha256)
     n_model = int(round(seconds * fps))
-    vertices = resample_frames(points, tcps, fps, n_model).astype(np.float32)
+    vertices = resample_frames(np.stack([to_model(p) for p in points]), tcps, fps, n_model).astype(np.float32)
     rest_value = attr.Get(Usd.TimeCode.Default())
     rest = np.asarray(rest_value, np.float32) if rest_value is not None and len(rest_value) == points.shape[1] \
         else points[0]
-    return Take(file, str(mesh.GetPath()), fps, vertices, rest, audio)
+    return Take(file, str(mesh.GetPath()), fps, vertices, to_model(rest), audio)
 
 
 def write_take(path: str | os.PathLike, *, vertices: np.ndarray, faces: np.ndarray, tcps: float, audio: str,
