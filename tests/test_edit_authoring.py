@@ -10,8 +10,8 @@ from pxr import Sdf, Usd, UsdGeom
 from difface_cli.main import cli
 from difface_usd.errors import EditError, OutputError
 from difface_usd.pipeline import process_stage
-from difface_usd.stage.edit_authoring import (PARTS, EditRequest, KeySource, add_edit, list_edits, parse_key,
-                                              parse_range, remove_edit, set_enabled)
+from difface_usd.stage.edit_authoring import PARTS, EditRequest, KeySource, add_edit, parse_key, parse_range
+from difface_usd.stage.edit_manage import list_edits, remove_edit, set_enabled
 from helpers_usd import composed_points, digest_files, tiny_model, tiny_shot  # noqa: F401
 
 

@@ -60,7 +60,7 @@ def add(stage, name, prim, part, ranges, keys, layer, as_json):
 @click.option("--json", "as_json", is_flag=True, help="Print one machine-readable summary.")
 def list_(stage, as_json):
     """The edits on STAGE: their layers, whether enabled and applied, and by which result."""
-    from difface_usd.stage.edit_authoring import list_edits
+    from difface_usd.stage.edit_manage import list_edits
 
     infos = list_edits(stage)
     lines = []
@@ -83,7 +83,7 @@ def _change_command(action: str, doc: str):
     @click.option("--prim", metavar="PATH", help="Only the edit on this prim.")
     @click.option("--json", "as_json", is_flag=True, help="Print one machine-readable summary.")
     def change(stage, name, prim, as_json):
-        from difface_usd.stage.edit_authoring import remove_edit, set_enabled
+        from difface_usd.stage.edit_manage import remove_edit, set_enabled
 
         if action == "remove":
             result = remove_edit(stage, name, prim)

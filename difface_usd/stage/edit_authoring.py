@@ -1,14 +1,10 @@
-"""Author edits on a shot: each ``DiffaceEditAPI:<name>`` in its own edit layer, placed in the
-layer stack directly above the result it edits; list them; disable, enable or remove them.
+"""Author an edit on a shot (``difface edit add``): a ``DiffaceEditAPI:<name>`` in its own edit
+layer, placed in the layer stack directly above the result it edits.
 
 Everything goes through Sdf/Usd and ``atomic_export``. The only layers written are the new edit
-layer, the layer whose ``subLayerPaths`` gains or loses it (the shot's root layer, or the layer a
-result was attached to) and, for disable/enable, an edit layer this module wrote (marked in its
-``customLayerData``). Published layers are never touched.
-
-Disabling or removing an edit also detaches the result layers that applied it and every result
-layer above them for the same target (they carry its frames); ``difface process --attach`` then
-re-applies the edits that are still enabled.
+layer and the layer whose ``subLayerPaths`` gains it (the shot's root layer, or the layer a result
+was attached to). Published layers are never touched. ``edit_manage`` lists, disables, enables
+and removes edits.
 """
 from __future__ import annotations
 
@@ -25,7 +21,8 @@ from difface_usd_schemas import SCHEMA_SOURCE
 from difface_usd.errors import EditError, OutputError, StageError
 from difface_usd.stage import names
 from difface_usd.stage.edits import edit_names, read_edit
-from difface_usd.stage.layers import atomic_export, check_attachable, provenance, relative_asset_path
+from difface_usd.stage.edit_stack import StackEntry, insert_sublayer, layer_tree, results_for, writable
+from difface_usd.stage.layers import atomic_export
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.timing import Shot
@@ -119,42 +116,6 @@ class AddedEdit:
     def as_dict(self) -> dict:
         return {"name": self.name, "layer": self.layer, "insertedInto": self.inserted_into, "prims": self.prims,
                 "ranges": [list(r) for r in self.ranges], "faceKeys": self.face_keys, "headKeys": self.head_keys}
-
-
-# ---------------------------------------------------------------------------------------------
-# The layer stack: which layer holds which sublayer, which results touch which target
-
-
-@dataclass(frozen=True)
-class StackEntry:
-    layer: Sdf.Layer
-    parent: Sdf.Layer | None          # the layer whose subLayerPaths lists it (None: the root)
-    index: int                        # its position there
-
-
-def layer_tree(root: Sdf.Layer) -> list[StackEntry]:
-    """Every layer of the root layer stack, strongest first, with the layer that sublayers it."""
-    entries = [StackEntry(root, None, 0)]
-
-    def walk(layer: Sdf.Layer) -> None:
-        for i, path in enumerate(layer.subLayerPaths):
-            child = Sdf.Layer.FindOrOpen(layer.ComputeAbsolutePath(path))
-            if child is not None:
-                entries.append(StackEntry(child, layer, i))
-                walk(child)
-
-    walk(root)
-    return entries
-
-
-def _results_for(entries: list[StackEntry], driver: str) -> list[StackEntry]:
-    """Result layers (difface provenance) holding ``driver``'s target, strongest first."""
-    return [e for e in entries if driver in ((provenance(e.layer) or {}).get("targets") or {})]
-
-
-def _writable(layer: Sdf.Layer) -> Sdf.Layer:
-    check_attachable(layer)
-    return layer
 
 
 # ---------------------------------------------------------------------------------------------
@@ -300,7 +261,7 @@ def _write_edit_spec(layer: Sdf.Layer, path: str, request: EditRequest, face: di
 def _insertion_point(entries: list[StackEntry], target: Target) -> tuple[Sdf.Layer, int]:
     """Directly above the strongest result holding this target; the top of the root's subLayers
     when there is none."""
-    results = _results_for(entries, target.driver)
+    results = results_for(entries, target.driver)
     if not results:
         return entries[0].layer, 0
     return results[0].parent, results[0].index
@@ -327,7 +288,7 @@ def add_edit(stage_path: str | os.PathLike, request: EditRequest) -> AddedEdit:
         raise OutputError(f"{dest}: exists; give another --layer or remove it first")
     entries = layer_tree(stage.GetRootLayer())
     parent, index = _insertion_point(entries, target)
-    _writable(parent)
+    writable(parent)
 
     layer = Sdf.Layer.CreateAnonymous(".usda")
     layer.timeCodesPerSecond = layer.framesPerSecond = stage.GetTimeCodesPerSecond()
@@ -339,23 +300,13 @@ def add_edit(stage_path: str | os.PathLike, request: EditRequest) -> AddedEdit:
         _write_edit_spec(layer, path, request, face, head)
     atomic_export(layer, dest)
     try:
-        _insert_sublayer(parent, index, dest)
+        insert_sublayer(parent, index, dest)
     except BaseException:
         os.unlink(dest)
         raise
     _check_composed(stage_path, target, request.name, prims)
     return AddedEdit(request.name, dest, parent.realPath, prims, list(request.ranges),
                      sorted(keys.face), sorted(keys.head))
-
-
-def _insert_sublayer(parent: Sdf.Layer, index: int, path: str) -> None:
-    parent.subLayerPaths.insert(index, relative_asset_path(parent, path))
-    try:
-        atomic_export(parent, parent.realPath)
-    except BaseException:
-        del parent.subLayerPaths[index]
-        raise
-    parent.Reload(force=True)
 
 
 def _check_composed(stage_path, target: Target, name: str, prims: list[str]) -> None:
@@ -368,191 +319,3 @@ def _check_composed(stage_path, target: Target, name: str, prims: list[str]) -> 
             raise EditError(f"{path}: edit {name!r} does not compose on {stage.GetRootLayer().realPath}")
 
 
-# ---------------------------------------------------------------------------------------------
-# list
-
-
-@dataclass
-class EditInfo:
-    prim: str
-    name: str
-    layer: str | None                 # the layer that applies the API (None: not found)
-    enabled: bool
-    part: str
-    ranges: list[tuple[float, float]]
-    face_keys: list[float]
-    head_keys: list[float]
-    applied_by: list[str]             # result layers in the stack that applied it as it is now
-    stale_in: list[str]               # result layers that applied an older version of it
-
-    def as_dict(self) -> dict:
-        return {"prim": self.prim, "name": self.name, "layer": self.layer, "enabled": self.enabled,
-                "part": self.part, "ranges": [list(r) for r in self.ranges], "faceKeys": self.face_keys,
-                "headKeys": self.head_keys, "appliedBy": self.applied_by, "staleIn": self.stale_in}
-
-
-def _api_layer(prim: Usd.Prim, name: str) -> Sdf.Layer | None:
-    token = f"{names.EDIT_API}:{name}"
-    for spec in prim.GetPrimStack():
-        ops = spec.GetInfo("apiSchemas") if spec.HasInfo("apiSchemas") else None
-        if ops is not None and token in [*ops.prependedItems, *ops.appendedItems, *ops.explicitItems, *ops.addedItems]:
-            return spec.layer
-    return None
-
-
-def _time_samples(prim: Usd.Prim, name: str, prop: str) -> list[float]:
-    attr = prim.GetAttribute(names.edit_attr(name, prop))
-    return [float(t) for t in attr.GetTimeSamples()] if attr else []
-
-
-def _applied_keys(entries: list[StackEntry]) -> list[tuple[str, list[str]]]:
-    return [(e.layer.realPath or e.layer.identifier, [str(k) for k in (provenance(e.layer) or {}).get("appliedEdits", [])])
-            for e in entries if provenance(e.layer) is not None]
-
-
-def list_edits(stage_path: str | os.PathLike) -> list[EditInfo]:
-    """Every edit on the stage's targets, enabled or not, with where it lives and who applied it."""
-    stage = open_stage(stage_path)
-    applied = _applied_keys(layer_tree(stage.GetRootLayer()))
-    infos = []
-    for target in find_targets(stage):
-        n = len(target.face.rest) if target.face is not None else None
-        for path in target.prims:
-            prim = stage.GetPrimAtPath(path)
-            for name in edit_names(prim):
-                infos.append(_edit_info(prim, name, target, n, applied))
-    return infos
-
-
-def _edit_info(prim: Usd.Prim, name: str, target: Target, n: int | None, applied) -> EditInfo:
-    attr = lambda prop: prim.GetAttribute(names.edit_attr(name, prop))  # noqa: E731
-    enabled = bool(attr("enabled").Get())
-    edit = read_edit(prim, name, target.shot, n) if enabled else None
-    prefix = f"{prim.GetPath()}:{name}:"
-    applied_by = [layer for layer, keys in applied if edit is not None and edit.key in keys]
-    stale = [layer for layer, keys in applied if layer not in applied_by and any(k.startswith(prefix) for k in keys)]
-    layer = _api_layer(prim, name)
-    return EditInfo(str(prim.GetPath()), name, layer.realPath or layer.identifier if layer else None, enabled,
-                    str(attr("part").Get()), [(float(a), float(b)) for a, b in attr("ranges").Get() or []],
-                    _time_samples(prim, name, "points"), _time_samples(prim, name, "orient"), applied_by, stale)
-
-
-# ---------------------------------------------------------------------------------------------
-# disable / enable / remove
-
-
-@dataclass
-class EditChange:
-    name: str
-    action: str                       # disabled | enabled | removed
-    prims: list[str]
-    layers_written: list[str]
-    detached: list[str]               # result (and, for remove, edit) layers taken out of the stack
-
-    def as_dict(self) -> dict:
-        return {"name": self.name, "action": self.action, "prims": self.prims,
-                "layersWritten": self.layers_written, "detached": self.detached}
-
-
-def _find_edit(stage: Usd.Stage, name: str, prim: str | None) -> list[tuple[Target, Usd.Prim]]:
-    found = [(t, stage.GetPrimAtPath(p)) for t in find_targets(stage) for p in t.prims
-             if (prim is None or p == prim) and name in edit_names(stage.GetPrimAtPath(p))]
-    if not found:
-        raise EditError(f"{prim or stage.GetRootLayer().realPath}: no edit named {name!r} (difface edit list)")
-    return found
-
-
-def _own_edit_layer(prim: Usd.Prim, name: str) -> Sdf.Layer:
-    layer = _api_layer(prim, name)
-    if layer is None or EDIT_MARK not in layer.customLayerData:
-        where = layer.realPath if layer is not None else str(prim.GetPath())
-        raise EditError(f"{where}: edit {name!r} was not written by `difface edit add`; change that layer by hand")
-    return _writable(layer)
-
-
-def _stale_results(entries: list[StackEntry], hits: list[tuple[Target, Usd.Prim]], name: str) -> list[StackEntry]:
-    """Result layers that applied edit ``name`` on these prims, and every result above them for
-    the same targets (they were computed on top of its frames)."""
-    stale = []
-    for target, prim in hits:
-        results = _results_for(entries, target.driver)
-        prefix = f"{prim.GetPath()}:{name}:"
-        applied = [i for i, e in enumerate(results)
-                   if any(str(k).startswith(prefix) for k in provenance(e.layer).get("appliedEdits", []))]
-        if applied:
-            stale += [e for e in results[: max(applied) + 1] if e not in stale]
-    return stale
-
-
-def _detach(entries: list[StackEntry]) -> list[str]:
-    """Take these layers out of their parents' subLayerPaths (each parent rewritten atomically)."""
-    by_parent: dict[str, tuple[Sdf.Layer, list[int]]] = {}
-    for e in entries:
-        parent = _writable(e.parent)
-        by_parent.setdefault(parent.identifier, (parent, []))[1].append(e.index)
-    for parent, indices in by_parent.values():
-        for i in sorted(indices, reverse=True):
-            del parent.subLayerPaths[i]
-        atomic_export(parent, parent.realPath)
-        parent.Reload(force=True)
-    return [e.layer.realPath for e in entries]
-
-
-def set_enabled(stage_path: str | os.PathLike, name: str, enabled: bool, prim: str | None = None) -> EditChange:
-    """Write ``difface:edit:<name>:enabled`` in the edit's own layer. Disabling detaches the results
-    that applied it (and those above them); enabling makes it pending for ``difface process``."""
-    stage = open_stage(stage_path)
-    hits = _find_edit(stage, name, prim)
-    layers = {}
-    for _, p in hits:
-        layer = _own_edit_layer(p, name)
-        layers.setdefault(layer.identifier, (layer, []))[1].append(p.GetPath())
-    entries = layer_tree(stage.GetRootLayer())
-    stale = _stale_results(entries, hits, name) if not enabled else []
-    written = []
-    for layer, paths in layers.values():
-        for path in paths:
-            spec = layer.GetPrimAtPath(path) or Sdf.CreatePrimInLayer(layer, path)
-            attr_path = path.AppendProperty(names.edit_attr(name, "enabled"))
-            attr = layer.GetAttributeAtPath(attr_path) or Sdf.AttributeSpec(
-                spec, names.edit_attr(name, "enabled"), Sdf.ValueTypeNames.Bool, Sdf.VariabilityUniform)
-            attr.default = enabled
-        atomic_export(layer, layer.realPath)
-        written.append(layer.realPath)
-    detached = _detach(stale)
-    parents = [e.parent.realPath for e in stale]
-    return EditChange(name, "enabled" if enabled else "disabled", [str(p.GetPath()) for _, p in hits],
-                      list(dict.fromkeys(written + parents)), detached)
-
-
-def remove_edit(stage_path: str | os.PathLike, name: str, prim: str | None = None) -> EditChange:
-    """Take the edit's layer and the results that applied it (and those above them) out of the
-    stack. The files stay on disk. Only an edit layer ``difface edit add`` wrote, holding only
-    this edit, can be removed this way."""
-    stage = open_stage(stage_path)
-    hits = _find_edit(stage, name, prim)
-    entries = layer_tree(stage.GetRootLayer())
-    own = {_own_edit_layer(p, name).identifier for _, p in hits}
-    edit_entries = [e for e in entries if e.layer.identifier in own]
-    for e in edit_entries:
-        others = {n for spec_prim in _all_prims(e.layer) for n in _edit_instances(spec_prim)} - {name}
-        if others:
-            raise EditError(f"{e.layer.realPath}: also holds edits {', '.join(sorted(others))}; disable this one instead")
-    stale = _stale_results(entries, hits, name)
-    detach = stale + [e for e in edit_entries if e not in stale]
-    parents = sorted({e.parent.realPath for e in detach})
-    return EditChange(name, "removed", [str(p.GetPath()) for _, p in hits], parents, _detach(detach))
-
-
-def _all_prims(layer: Sdf.Layer) -> list[Sdf.PrimSpec]:
-    found = []
-    layer.Traverse(Sdf.Path.absoluteRootPath, lambda p: found.append(layer.GetPrimAtPath(p)) if p.IsPrimPath() else None)
-    return found
-
-
-def _edit_instances(spec: Sdf.PrimSpec) -> list[str]:
-    if not spec.HasInfo("apiSchemas"):
-        return []
-    ops = spec.GetInfo("apiSchemas")
-    prefix = names.EDIT_API + ":"
-    return [t[len(prefix):] for t in [*ops.prependedItems, *ops.appendedItems, *ops.explicitItems] if t.startswith(prefix)]
