@@ -63,6 +63,9 @@ def write_take(path: Path, clips, seconds: float) -> Path:
         if sum(len(f) for f in frames) >= seconds * fps:
             break
     n = int(round(seconds * fps))
+    if sum(len(f) for f in frames) < n:
+        raise SystemExit(f"{path}: the sentences hold {sum(len(f) for f in frames) / fps:.1f} s, not {seconds:g} s; "
+                         "raise --sentences")
     verts = np.concatenate(frames)[:n]
     wav = np.concatenate(audio)[: int(round(len(verts) / fps * SAMPLE_RATE))]
     sf.write(str(path.with_suffix(".wav")), wav, SAMPLE_RATE)
@@ -91,7 +94,12 @@ def score(model, style, test, eval_steps: int) -> dict:
             "closure": round(float(np.nanmean(closure)), 3) if not np.all(np.isnan(closure)) else None}
 
 
-def run(args) -> list[dict]:
+def _row_text(r: dict) -> str:
+    closure = f"{r['closure']:.3f}" if r["closure"] is not None else "-"
+    return f"{r['model']:<22} {r['lipSyncMm']:>11.3f} {r['lveMm']:>8.3f} {closure:>8}"
+
+
+def run(args, report=lambda row: None) -> list[dict]:
     from difface_usd.engine.api import load_models
     from difface_usd.personalize import PersonalizeRequest, personalize
 
@@ -101,12 +109,14 @@ def run(args) -> list[dict]:
     per_take = actor_clips(args.sentences, 0)
     test = actor_clips(args.test, args.sentences)
     rows = [{"model": "generalised", "takeSeconds": 0, **score(load_models(None), None, test, args.eval_steps)}]
+    report(rows[-1])
     for seconds in takes:
         take = write_take(out / f"take_{seconds:g}s.usda", per_take, seconds)
         summary = personalize(PersonalizeRequest([str(take)], str(out / f"model_{seconds:g}s"), name="heldout",
                                                  steps=args.steps, mode=args.mode, eval_steps=args.eval_steps))
         rows.append({"model": f"personalised {seconds:g} s", "takeSeconds": seconds,
                      **score(load_models(summary.model), "heldout", test, args.eval_steps)})
+        report(rows[-1])
     return rows
 
 
@@ -124,13 +134,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.tiny:
         args.takes, args.sentences, args.test, args.steps, args.eval_steps = "3.5", 2, 1, 2, 2
-    rows = run(args)
     if args.json:
-        print(json.dumps(rows, indent=2))
-    else:
-        print(f"{'model':<22} {'Lip-Sync mm':>11} {'LVE mm':>8} {'closure':>8}")
-        for r in rows:
-            print(f"{r['model']:<22} {r['lipSyncMm']:>11.3f} {r['lveMm']:>8.3f} {r['closure'] if r['closure'] is not None else '-':>8}")
+        print(json.dumps(run(args), indent=2))
+        return 0
+    print(f"{'model':<22} {'Lip-Sync mm':>11} {'LVE mm':>8} {'closure':>8}", flush=True)
+    run(args, report=lambda row: print(_row_text(row), flush=True))      # each row as soon as it is measured
     return 0
 
 
