@@ -73,12 +73,15 @@ def _split(take, name: str, index: int):
     return clip(index, 0, cut, "train"), clip(index, cut, n, "val")
 
 
-def _check_out(out: Path) -> None:
-    """A new folder, or one an earlier (possibly interrupted) personalize run wrote."""
+def _check_out(out: Path, style: str) -> None:
+    """A new folder, or one an earlier (possibly interrupted) personalize run of ``style`` wrote."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
     if out.is_dir() and any(out.iterdir()) and not (out / "face.train_state.safetensors").is_file():
         raise OutputError(f"{out}: is not empty and holds no personalize run to resume; choose a new --out")
+    saved = out / "face.json"
+    if saved.is_file() and json.loads(saved.read_text()).get("styles", [None])[-1:] != [style]:
+        raise OutputError(f"{out}: holds a personalize run of another style; choose a new --out or its --name")
 
 
 def _copy_head(base, out: Path) -> None:
@@ -125,7 +128,7 @@ def personalize(req: PersonalizeRequest,
         raise ModelError(f"{base.face.path}: already has a style {req.name!r}; choose another --name")
     takes = [read_take(t, template=base.face.template, fps=base.face.fps, prim=req.prim) for t in req.takes]
     out = Path(req.out).absolute()
-    _check_out(out)
+    _check_out(out, req.name)
 
     pairs = [_split(take, req.name, i) for i, take in enumerate(takes)]
     train_clips, val_clips = [p[0] for p in pairs], [p[1] for p in pairs]

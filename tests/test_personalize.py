@@ -8,7 +8,7 @@ from click.testing import CliRunner
 from pxr import Usd
 
 from difface_cli.main import cli
-from difface_usd.errors import AudioError, StageError, TopologyError
+from difface_usd.errors import AudioError, OutputError, StageError, TopologyError
 from difface_usd.personalize import PersonalizeRequest, personalize
 from difface_usd.stage.take import write_take
 from helpers_engine import make_clip
@@ -63,6 +63,12 @@ def test_resume_and_json(tmp_path, tiny_model):
     assert run.exit_code == 0, run.output
     summary = json.loads(run.output)
     assert summary["steps"] == 6 and json.loads((out / "face.json").read_text())["training"]["completed_steps"] == 6
+    with pytest.raises(OutputError, match="another style"):
+        personalize(PersonalizeRequest([str(take)], str(out), name="someone_else", steps=6, base=str(tiny_model)))
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    with pytest.raises(OutputError, match="not empty"):
+        personalize(PersonalizeRequest([str(take)], str(tmp_path / "busy"), steps=2, base=str(tiny_model)))
 
 
 @pytest.mark.parametrize("make,error,match", [
