@@ -67,10 +67,10 @@ def _split(take, name: str, index: int):
     cut = n - n_val
     rate = take.audio.sample_rate
     at = lambda frame: int(round(frame / take.fps * rate))  # noqa: E731
-    clip = lambda i, a, b, split: Clip(f"{name}_{index}_{split}", name, take.fps,  # noqa: E731
-                                       take.audio.samples[at(a):at(b)].astype(np.float32), rate,
-                                       take.vertices[a:b], take.rest, meta={"split": split})
-    return clip(index, 0, cut, "train"), clip(index, cut, n, "val")
+    clip = lambda a, b, split: Clip(id=f"{name}_{index}_{split}", subject=name, fps=take.fps,  # noqa: E731
+                                    audio=take.audio.samples[at(a):at(b)].astype(np.float32), sample_rate=rate,
+                                    vertices=take.vertices[a:b], template=take.rest, meta={"split": split})
+    return clip(0, cut, "train"), clip(cut, n, "val")
 
 
 def _check_out(out: Path, style: str) -> None:
@@ -111,9 +111,10 @@ def _scores(clips, model, style, regions, req: PersonalizeRequest) -> dict:
     return {k: round(float(np.mean(v)), 4) for k, v in figures.items()}
 
 
-def personalize(req: PersonalizeRequest,
-                progress: Callable[[int, int, float, float | None], None] | None = None) -> PersonalizeSummary:
-    """Read and check every take, fine-tune, write the model folder and its summary."""
+def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> PersonalizeSummary:
+    """Read and check every take, fine-tune, write the model folder and its summary.
+
+    ``progress`` is ``train``'s callback: called with an ``engine.training.TrainStep`` per step."""
     from difface_usd.engine.api import load_models
     from difface_usd.engine.training import TUNE_MODES, TrainConfig, train
     from difface_usd.evaluation import default_regions
@@ -139,7 +140,7 @@ def personalize(req: PersonalizeRequest,
                       guidance=float(defaults["guidance"]), val_every=max(1, req.steps // 10),
                       save_every=max(1, req.steps // 5))
     out.mkdir(parents=True, exist_ok=True)
-    face_path = train(train_clips, out, cfg, val_clips=val_clips, progress=progress or False)
+    face_path = train(train_clips, out, cfg, val_clips=val_clips, progress=progress)
     _copy_head(base, out)
 
     tuned = load_models(out)

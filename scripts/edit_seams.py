@@ -45,7 +45,7 @@ def write_sculpt(path: Path, points: np.ndarray) -> None:
 
 
 def measure(args) -> dict:
-    from difface_cli.commands.synth import synth_shot
+    from difface_usd.synth import synth_shot
     from difface_usd.assets import default_head
     from difface_usd.pipeline import process_stage
     from difface_usd.stage.edit_authoring import EditRequest, KeySource, add_edit

@@ -12,7 +12,7 @@ from difface_usd.errors import EditError, OutputError
 from difface_usd.pipeline import process_stage
 from difface_usd.stage.edit_authoring import PARTS, EditRequest, KeySource, add_edit, parse_key, parse_range
 from difface_usd.stage.edit_manage import list_edits, remove_edit, set_enabled
-from helpers_usd import composed_points, digest_files, tiny_model, tiny_shot  # noqa: F401
+from helpers_usd import composed_points, digest_files, tiny_shot
 
 
 def _sublayers(path):

@@ -12,7 +12,7 @@ from difface_usd.errors import AudioError, OutputError, StageError, TopologyErro
 from difface_usd.personalize import PersonalizeRequest, personalize
 from difface_usd.stage.take import write_take
 from helpers_engine import make_clip
-from helpers_usd import N_VERTICES, digest_files, tiny_faces, tiny_model, tiny_shot  # noqa: F401
+from helpers_usd import N_VERTICES, digest_files, tiny_faces, tiny_shot
 
 
 def _take(folder, *, seconds=4.0, audio_seconds=None, vertices=None, name="take", tcps=30.0):
@@ -33,7 +33,7 @@ def test_personalize_writes_a_model_folder_a_shot_selects(tmp_path, tiny_model):
     out = tmp_path / "actor_model"
     seen = []
     summary = personalize(PersonalizeRequest([str(take)], str(out), name="newbie", steps=6, base=str(tiny_model)),
-                          progress=lambda step, total, loss, val: seen.append((step, total)))
+                          progress=lambda step: seen.append((step.step, step.total)))
     assert seen[-1] == (6, 6) and len(seen) == 6
     assert summary.takes[0]["seconds"] == pytest.approx(4.0) and summary.val_seconds == pytest.approx(1.0)
     assert set(summary.validation) == {"generalised", "personalised"} and summary.val_loss is not None

@@ -2,30 +2,11 @@
 from __future__ import annotations
 
 import json
-from contextlib import contextmanager
 
 import click
 
+from difface_cli.commands.train import _train_bar
 from difface_usd.engine.training import TUNE_MODES
-
-
-@contextmanager
-def _training_bar(enabled: bool):
-    """A ``progress(step, total, loss, val)`` callback drawing one rich bar (None when quiet)."""
-    if not enabled:
-        yield None
-        return
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    with Progress(TextColumn("personalize"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-                  TimeRemainingColumn()) as bar:
-        task = bar.add_task("train", total=None, info="")
-
-        def report(step: int, total: int, loss: float, val) -> None:
-            info = f"loss {loss:.4f}" + (f" val {val:.4f}" if val is not None else "")
-            bar.update(task, completed=step, total=total, info=info)
-
-        yield report
 
 
 @click.command(name="personalize")
@@ -45,7 +26,7 @@ def command(takes, prim, out, name, steps, mode, base, seed, as_json):
 
     request = PersonalizeRequest(takes=list(takes), out=out, prim=prim, name=name, steps=steps, mode=mode,
                                  base=base, seed=seed)
-    with _training_bar(not as_json) as progress:
+    with _train_bar(not as_json, f"face ({name})") as progress:   # difface train's bar
         summary = personalize(request, progress=progress)
     if as_json:
         click.echo(json.dumps(summary.as_dict(), indent=2, sort_keys=True))

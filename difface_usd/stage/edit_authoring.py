@@ -25,7 +25,7 @@ from difface_usd.stage.edit_stack import StackEntry, insert_sublayer, layer_tree
 from difface_usd.stage.layers import atomic_export
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
-from difface_usd.stage.timing import Shot
+from difface_usd.stage.timing import ShotTiming
 
 EDIT_MARK = "diffaceEdit"           # customLayerData key of an edit layer written here
 
@@ -135,7 +135,7 @@ def _target(stage: Usd.Stage, prim: str | None) -> Target:
     raise StageError(f"{prim}: not a difface face mesh or head prim of {stage.GetRootLayer().realPath}")
 
 
-def _shot_frame(shot: Shot, frame: float, what: str) -> float:
+def _shot_frame(shot: ShotTiming, frame: float, what: str) -> float:
     if shot.frame_of(frame) is None:
         raise EditError(f"{what}: frame {frame:g} is outside the shot (frames {shot.start:g}-{shot.end:g}) "
                         "or between its frames")
@@ -305,8 +305,8 @@ def add_edit(stage_path: str | os.PathLike, request: EditRequest) -> AddedEdit:
         os.unlink(dest)
         raise
     _check_composed(stage_path, target, request.name, prims)
-    return AddedEdit(request.name, dest, parent.realPath, prims, list(request.ranges),
-                     sorted(keys.face), sorted(keys.head))
+    return AddedEdit(name=request.name, layer=dest, inserted_into=parent.realPath, prims=prims,
+                     ranges=list(request.ranges), face_keys=sorted(keys.face), head_keys=sorted(keys.head))
 
 
 def _check_composed(stage_path, target: Target, name: str, prims: list[str]) -> None:

@@ -74,9 +74,11 @@ def _edit_info(prim: Usd.Prim, name: str, target: Target, n: int | None, applied
     applied_by = [layer for layer, keys in applied if edit is not None and edit.key in keys]
     stale = [layer for layer, keys in applied if layer not in applied_by and any(k.startswith(prefix) for k in keys)]
     layer = api_layer(prim, name)
-    return EditInfo(str(prim.GetPath()), name, layer.realPath or layer.identifier if layer else None, enabled,
-                    str(attr("part").Get()), [(float(a), float(b)) for a, b in attr("ranges").Get() or []],
-                    _time_samples(prim, name, "points"), _time_samples(prim, name, "orient"), applied_by, stale)
+    return EditInfo(prim=str(prim.GetPath()), name=name,
+                    layer=(layer.realPath or layer.identifier) if layer else None, enabled=enabled,
+                    part=str(attr("part").Get()), ranges=[(float(a), float(b)) for a, b in attr("ranges").Get() or []],
+                    face_keys=_time_samples(prim, name, "points"), head_keys=_time_samples(prim, name, "orient"),
+                    applied_by=applied_by, stale_in=stale)
 
 
 @dataclass

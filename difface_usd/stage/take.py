@@ -7,6 +7,7 @@ through ``difface_usd.stage.binding.read_binding`` when that module is in the bu
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -123,14 +124,14 @@ def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim
                          f"animation on {where} (more than a frame short)")
     if lead > 0:
         first = int(round(lead * audio.sample_rate))
-        audio = ShotAudio(audio.prim, audio.file, audio.samples[first:], audio.sample_rate, float(times[0]),
-                          audio.media_offset + lead, audio.sha256)
+        audio = dataclasses.replace(audio, samples=audio.samples[first:], start=float(times[0]),
+                                    media_offset=audio.media_offset + lead)
     n_model = int(round(seconds * fps))
     vertices = resample_frames(np.stack([to_model(p) for p in points]), tcps, fps, n_model).astype(np.float32)
     rest_value = attr.Get(Usd.TimeCode.Default())
     rest = np.asarray(rest_value, np.float32) if rest_value is not None and len(rest_value) == points.shape[1] \
         else points[0]
-    return Take(file, str(mesh.GetPath()), fps, vertices, to_model(rest), audio)
+    return Take(file=file, prim=str(mesh.GetPath()), fps=fps, vertices=vertices, rest=to_model(rest), audio=audio)
 
 
 def write_take(path: str | os.PathLike, *, vertices: np.ndarray, faces: np.ndarray, tcps: float, audio: str,
