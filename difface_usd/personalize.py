@@ -120,6 +120,10 @@ def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> Pe
     from difface_usd.evaluation import default_regions
     from difface_usd.stage.take import read_take
 
+    if not req.name.strip() or req.name != req.name.strip():
+        raise ModelError(f"--name {req.name!r}: a style name must be non-empty, without surrounding spaces")
+    if req.steps < 1:
+        raise ModelError(f"--steps {req.steps}: must be at least 1")
     if req.mode not in TUNE_MODES:
         raise ModelError(f"--mode {req.mode!r}: expected one of {', '.join(TUNE_MODES)}")
     base = load_models(req.base)
