@@ -25,7 +25,7 @@ def test_pipeline_recipe_snippets_parse():
 
     text = (DOC.parent / "pipeline.md").read_text()
     snippets = re.findall(r"```usda\n(.*?)```", text, flags=re.S)
-    assert len(snippets) == 3
+    assert len(snippets) == 4
     for snippet in snippets:
         layer = Sdf.Layer.CreateAnonymous(".usda")
         assert layer.ImportFromString(snippet.replace("[...]", "[]")), snippet
