@@ -14,11 +14,13 @@ import click
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("synth", "Make a new shot from an audio file and process it."),
     "process": ("process", "Run face and head diffusion on a stage and write a result layer."),
+    "edit": ("edit", "Author edits on a shot: keyframes and in-betweens, each its own layer."),
     "validate": ("validate", "Check a stage against the difface contract."),
     "preview": ("preview", "Render the composed stage to EXR frames, proxies and a movie."),
     "demo": ("demo", "Synthesize, process and render the bundled clip."),
     "env": ("env", "Print the environment a DCC or farm launcher needs."),
     "train": ("train", "Train a face or head model."),
+    "personalize": ("personalize", "Fine-tune the face model on an actor's takes (USD)."),
     "eval": ("evaluate", "Compute metrics for a model on a dataset split."),
     "corpus": ("corpus", "Build the synthetic speech-to-motion corpus."),
     "asset": ("asset", "Build the default head asset from anny's CC0 data."),
