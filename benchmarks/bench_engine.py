@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler  # noqa: E402
 from difface_usd.engine.models import FaceDenoiser, HeadDenoiser  # noqa: E402
-from difface_usd.engine.sampling import sample  # noqa: E402
+from difface_usd.engine.sampling import Clip, SamplingPlan, sample  # noqa: E402
 
 FPS = 30.0
 FEATURE_DIM = 384   # whisper-tiny.en
@@ -56,11 +56,10 @@ def run_part(model, frames: int, sampler: str, steps: int, guidance: float, seed
     feats = torch.randn(1, frames, FEATURE_DIM, generator=torch.Generator().manual_seed(seed))
     with torch.inference_mode():
         cond = model.condition(feats, frames)
-    sch = make_scheduler(sampler, NoiseSchedule(500))
+    plan = SamplingPlan(make_scheduler(sampler, NoiseSchedule(500)), steps=steps, guidance=guidance,
+                        space=space, bounds=wide_bounds(model))
     t0 = time.perf_counter()
-    sample(model, cond, sch, steps=steps, samples=1, out_features=model.decoder.out_features,
-           guidance=guidance, generator=torch.Generator().manual_seed(seed), space=space,
-           bounds=wide_bounds(model))
+    sample(model, Clip(cond, torch.Generator().manual_seed(seed)), plan)
     return time.perf_counter() - t0
 
 

@@ -13,3 +13,10 @@ def synthesize(audio, **kwargs):
     from difface_usd.engine.api import synthesize as _synthesize
 
     return _synthesize(audio, **kwargs)
+
+
+def synthesize_many(lines, **kwargs):
+    """Synthesize many ``Line`` requests in batched denoising loops. See ``difface_usd.engine.api``."""
+    from difface_usd.engine.api import synthesize_many as _synthesize_many
+
+    return _synthesize_many(lines, **kwargs)

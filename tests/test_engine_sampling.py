@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler
-from difface_usd.engine.sampling import CHUNK_FRAMES, EditBlend, guided_features, sample
+from difface_usd.engine.sampling import CHUNK_FRAMES, Clip, EditBlend, SamplingPlan, guided_features, sample
 from helpers_engine import random_face_model, one_thread  # noqa: F401 (autouse fixture)
 
 A = 80
@@ -42,10 +42,10 @@ def test_guidance_on_features_equals_guidance_on_outputs(s):
     torch.testing.assert_close(got, uncond + s * (conditional - uncond), rtol=1e-5, atol=1e-6)
 
 
-def _run(m, cond, guidance=0.5, seed=0, sampler="ddpm", steps=20, **kw):
-    sch = make_scheduler(sampler, NoiseSchedule(500))
-    return sample(m, cond, sch, steps=steps, samples=2, out_features=60, guidance=guidance,
-                  generator=torch.Generator().manual_seed(seed), **kw)
+def _run(m, cond, guidance=0.5, seed=0, sampler="ddpm", steps=20, space="auto", bounds=None, progress=None, **kw):
+    plan = SamplingPlan(make_scheduler(sampler, NoiseSchedule(500)), steps=steps, guidance=guidance, samples=2,
+                        space=space, bounds=bounds)
+    return sample(m, Clip(cond, torch.Generator().manual_seed(seed), **kw), plan, progress=progress)
 
 
 def test_whole_sampler_s0_equals_null_condition_sampler():

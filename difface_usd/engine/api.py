@@ -15,7 +15,7 @@ from difface_usd.errors import DifaceError, EditError, ModelError, TopologyError
 from .checkpoints import load_model, paths_for, sha256_file
 from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
 from .models import Denoiser
-from .sampling import sample
+from .sampling import Clip, SamplingPlan, sample_many
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 PARTS = ("face", "head")
@@ -169,68 +169,125 @@ def _blend_seconds(value, part: str) -> float:
     return float(value)
 
 
-def synthesize(audio, *, model=None, seed: int = 0, samples: int = 1, steps: int | None = None,
-               sampler: str | None = None, guidance: float | None = None, edits: Edits | None = None,
-               frames: int | None = None, template: np.ndarray | None = None,
-               parts=("face", "head"), progress: Callable[[int, int], None] | None = None,
-               style: str | None = None) -> Synthesis:
-    """Generate ``samples`` face and head animations for ``audio`` (see docs/engine.md).
+@dataclass
+class Line:
+    """One synthesis request: a line of audio (or ``None`` with ``frames``) and its settings.
 
     ``style``: a style name the face model was trained or fine-tuned with (``None`` = none).
+    ``template``: the face mesh's rest points in the model's vertex order (default: the model's).
+    """
+
+    audio: object = None
+    seed: int = 0
+    samples: int = 1
+    steps: int | None = None
+    sampler: str | None = None
+    guidance: float | None = None
+    edits: Edits | None = None
+    frames: int | None = None
+    template: np.ndarray | None = None
+    parts: tuple = PARTS
+    style: str | None = None
+
+
+def synthesize(audio, *, model=None, progress: Callable[[int, int], None] | None = None, **settings) -> Synthesis:
+    """Generate ``samples`` face and head animations for ``audio`` (see docs/engine.md).
+
+    ``settings`` are the fields of ``Line`` (seed, samples, steps, sampler, guidance, edits,
+    frames, template, parts, style). ``progress(done, total)`` counts denoising steps.
+    """
+    return synthesize_many([Line(audio, **settings)], model=model, progress=progress)[0]
+
+
+def synthesize_many(lines: list[Line], *, model=None,
+                    progress: Callable[[int, int], None] | None = None) -> list[Synthesis]:
+    """``synthesize`` for many lines in as few denoising loops as their settings allow.
+
+    Lines whose part shares a sampler, step count, guidance and sample count are denoised in one
+    batched loop; each result is bit-identical to synthesizing that line alone. Every line is
+    checked before the first step, so one bad line fails the call before any work is done.
     """
     models = load_models(model)
-    parts = tuple(parts)
-    if not parts or any(p not in PARTS for p in parts):
-        raise DifaceError(f"parts must be a non-empty subset of {PARTS}, got {parts}")
-    if samples < 1:
-        raise DifaceError(f"samples must be at least 1, got {samples}")
-    loaded = {p: models.get(p) for p in parts}
-    fps_set = {m.fps for m in loaded.values()}
-    if len(fps_set) != 1:
-        raise ModelError(f"face and head models disagree on fps: {sorted(fps_set)} ({models.source})")
-    fps = fps_set.pop()
+    plans = [_LinePlan.make(line, models) for line in lines]
+    jobs = [(p, job) for p in plans for job in p.jobs]
+    groups: dict[tuple, list] = {}
+    for plan, job in jobs:
+        groups.setdefault(job.batch_key(plan.line.samples), []).append((plan, job))
+    total, done = sum(members[0][1].steps for members in groups.values()), 0
+    features: dict[tuple, torch.Tensor] = {}
+    for members in groups.values():
+        lead = members[0][1]
+        clips = [job.clip(plan.features(job.lm, features), plan.n_frames, plan.line.samples,
+                          _part_seed(plan.line.seed, job.lm.part)) for plan, job in members]
+        report = None if progress is None else (lambda i, n, d=done: progress(d + i, total))
+        xs = sample_many(lead.lm.model, clips, lead.sampling_plan(members[0][0].line.samples), progress=report)
+        for (plan, job), x in zip(members, xs):
+            plan.results[job.lm.part] = job.finish(x)
+        done += lead.steps
+    return [p.synthesis() for p in plans]
 
-    if audio is None:
-        if frames is None or frames < 1:
-            raise EditError("unconditional synthesis (audio=None) needs frames >= 1")
-        n_frames, wav, sr, audio_hash = int(frames), None, None, None
-    else:
-        from difface_usd.audio_io import n_model_frames
 
-        wav, sr, audio_hash = _read_audio(audio)
-        n_frames = n_model_frames(len(wav), sr, fps)
-        if frames is not None and frames != n_frames:
-            raise EditError(f"frames={frames} disagrees with the audio's {n_frames} frames at {fps} fps")
-    edits = edits or Edits()
-    # every request is checked before any sampling starts
-    jobs = [_Job.plan(lm, n_frames, sampler, steps, 0.0 if wav is None else guidance, template, edits,
-                      style, samples) for lm in loaded.values()]
+@dataclass
+class _LinePlan:
+    """One line's validated request: its audio, frame count and one job per part."""
 
-    total, done = sum(j.steps for j in jobs), 0
-    features: dict[str, torch.Tensor] = {}
-    results: dict[str, np.ndarray] = {}
-    for job in jobs:
-        feats = None
-        if wav is not None:
-            from .audio import encode_clip, get_encoder
+    line: Line
+    fps: float
+    n_frames: int
+    wav: np.ndarray | None
+    sr: int | None
+    audio_hash: str | None
+    jobs: list
+    results: dict = field(default_factory=dict)
 
-            name, cfg = job.lm.encoder_spec
-            key = repr((name, sorted(cfg.items())))
-            if key not in features:   # face and head share one encoding when they use one encoder
-                features[key] = encode_clip(get_encoder(name, **cfg), wav, sr, n_frames)
-            feats = features[key][None]
-        results[job.lm.part] = job.run(feats, n_frames, samples, _part_seed(seed, job.lm.part),
-                                       None if progress is None else (lambda i, n, d=done: progress(d + i, total)))
-        done += job.steps
+    @classmethod
+    def make(cls, line: Line, models: Models) -> "_LinePlan":
+        parts = tuple(line.parts)
+        if not parts or any(p not in PARTS for p in parts):
+            raise DifaceError(f"parts must be a non-empty subset of {PARTS}, got {parts}")
+        if line.samples < 1:
+            raise DifaceError(f"samples must be at least 1, got {line.samples}")
+        loaded = [models.get(p) for p in parts]
+        fps_set = {m.fps for m in loaded}
+        if len(fps_set) != 1:
+            raise ModelError(f"face and head models disagree on fps: {sorted(fps_set)} ({models.source})")
+        fps = fps_set.pop()
+        if line.audio is None:
+            if line.frames is None or line.frames < 1:
+                raise EditError("unconditional synthesis (audio=None) needs frames >= 1")
+            n_frames, wav, sr, audio_hash = int(line.frames), None, None, None
+        else:
+            from difface_usd.audio_io import n_model_frames
 
-    face = results.get("face", np.zeros((samples, n_frames, 0, 3), np.float32))   # V = 0: not requested
-    head = results.get("head", np.zeros((samples, n_frames, 3), np.float32))
-    provenance = {"tool": "difface-usd", "tool_version": __version__, "seed": int(seed), "samples": samples,
-                  "audio_sha256": audio_hash, "frames": n_frames, "fps": fps,
-                  "parts": {j.lm.part: j.provenance(_part_seed(seed, j.lm.part)) for j in jobs},
-                  "edits": {f"{j.lm.part}_known_frames": int(j.mask.sum()) if j.mask is not None else 0
-                            for j in jobs}}
-    return Synthesis(face=face, head=head, fps=fps, provenance=provenance)
+            wav, sr, audio_hash = _read_audio(line.audio)
+            n_frames = n_model_frames(len(wav), sr, fps)
+            if line.frames is not None and line.frames != n_frames:
+                raise EditError(f"frames={line.frames} disagrees with the audio's {n_frames} frames at {fps} fps")
+        jobs = [_Job.plan(lm, line=line, n_frames=n_frames, unconditional=wav is None) for lm in loaded]
+        return cls(line, fps, n_frames, wav, sr, audio_hash, jobs)
+
+    def features(self, lm: LoadedModel, cache: dict) -> torch.Tensor | None:
+        """The line's encoded audio for ``lm``'s encoder (face and head share one encoding)."""
+        if self.wav is None:
+            return None
+        from .audio import encode_clip, get_encoder
+
+        name, cfg = lm.encoder_spec
+        key = (self.audio_hash, self.n_frames, repr((name, sorted(cfg.items()))))
+        if key not in cache:
+            cache[key] = encode_clip(get_encoder(name, **cfg), self.wav, self.sr, self.n_frames)
+        return cache[key][None]
+
+    def synthesis(self) -> Synthesis:
+        line, n = self.line, self.n_frames
+        face = self.results.get("face", np.zeros((line.samples, n, 0, 3), np.float32))   # V = 0: not requested
+        head = self.results.get("head", np.zeros((line.samples, n, 3), np.float32))
+        provenance = {"tool": "difface-usd", "tool_version": __version__, "seed": int(line.seed),
+                      "samples": line.samples, "audio_sha256": self.audio_hash, "frames": n, "fps": self.fps,
+                      "parts": {j.lm.part: j.provenance(_part_seed(line.seed, j.lm.part)) for j in self.jobs},
+                      "edits": {f"{j.lm.part}_known_frames": int(j.mask.sum()) if j.mask is not None else 0
+                                for j in self.jobs}}
+        return Synthesis(face=face, head=head, fps=self.fps, provenance=provenance)
 
 
 @dataclass
@@ -244,44 +301,62 @@ class _Job:
     template: np.ndarray | None
     values: np.ndarray | None
     mask: np.ndarray | None
-    style: torch.Tensor | None
-    style_name: str | None
+    style: str | None
     blend_s: float = 0.0
 
     @classmethod
-    def plan(cls, lm, n_frames, sampler, steps, guidance, template, edits, style, samples) -> "_Job":
+    def plan(cls, lm: LoadedModel, *, line: Line, n_frames: int, unconditional: bool) -> "_Job":
         defaults = lm.config["defaults"]
-        sampler = sampler or defaults["sampler"]
-        steps = int(steps or defaults["steps"])
-        guidance = float(defaults["guidance"] if guidance is None else guidance)
+        sampler = line.sampler or defaults["sampler"]
+        steps = int(line.steps or defaults["steps"])
+        guidance = 0.0 if unconditional else float(defaults["guidance"] if line.guidance is None else line.guidance)
         if sampler not in SCHEDULERS:
             raise ModelError(f"unknown sampler {sampler!r} for {lm.path}; choose one of {sorted(SCHEDULERS)}")
         if not 1 <= steps <= lm.config["diffusion"]["n_steps"]:
             raise ModelError(f"steps={steps} outside 1..{lm.config['diffusion']['n_steps']} for {lm.path}")
+        edits = line.edits or Edits()
+        common = dict(lm=lm, sampler=sampler, steps=steps, guidance=guidance)
         if lm.part == "face":
-            tmpl = lm.template if template is None else np.asarray(template, dtype=np.float32)
+            tmpl = lm.template if line.template is None else np.asarray(line.template, dtype=np.float32)
             if tmpl.shape != lm.template.shape:
                 raise TopologyError(f"template has {tmpl.shape[0]} points, the face model {lm.path} "
                                     f"expects {lm.template.shape[0]}")
             values, mask = _check_mask(edits.face_values, edits.face_mask, n_frames, tmpl.shape, "face")
-            return cls(lm, sampler, steps, guidance, tmpl, values, mask, _style_tensor(lm, style, samples), style,
-                       _blend_seconds(edits.face_blend_s, "face"))
+            _style_index(lm, line.style)
+            return cls(**common, template=tmpl, values=values, mask=mask, style=line.style,
+                       blend_s=_blend_seconds(edits.face_blend_s, "face"))
         values, mask = _check_mask(edits.head_values, edits.head_mask, n_frames, (3,), "head")
-        return cls(lm, sampler, steps, guidance, None, values, mask, None, None, _blend_seconds(edits.head_blend_s, "head"))
+        return cls(**common, template=None, values=values, mask=mask, style=None,
+                   blend_s=_blend_seconds(edits.head_blend_s, "head"))
 
-    def run(self, feats, n_frames: int, samples: int, seed: int, progress) -> np.ndarray:
+    @property
+    def edited(self) -> bool:
+        return self.mask is not None and bool(self.mask.any())
+
+    def batch_key(self, samples: int) -> tuple:
+        """Jobs with equal keys share one denoising loop."""
+        return (self.lm.part, id(self.lm), self.sampler, self.steps, self.guidance, samples, self.style is None)
+
+    def sampling_plan(self, samples: int) -> SamplingPlan:
+        scheduler = make_scheduler(self.sampler, NoiseSchedule(self.lm.config["diffusion"]["n_steps"]))
+        return SamplingPlan(scheduler, steps=self.steps, guidance=self.guidance, samples=samples,
+                            bounds=self.lm.bounds)
+
+    def clip(self, feats, n_frames: int, samples: int, seed: int) -> Clip:
         lm = self.lm
-        edited = self.mask is not None and self.mask.any()
-        known = lm.to_model_space(self.values, self.template) if edited else None
         with torch.inference_mode():
             cond = lm.model.condition(feats, n_frames)
-        scheduler = make_scheduler(self.sampler, NoiseSchedule(lm.config["diffusion"]["n_steps"]))
-        x = sample(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
-                   guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
-                   mask=torch.from_numpy(self.mask) if edited else None, style=self.style,
-                   blend_frames=self.blend_s * lm.fps, bounds=lm.bounds, progress=progress)
-        out = lm.from_model_space(x, self.template)
-        if edited:
+        style = None
+        if self.style is not None:
+            style = torch.full((samples,), _style_index(lm, self.style), dtype=torch.long)
+        return Clip(cond, torch.Generator().manual_seed(seed),
+                    known=lm.to_model_space(self.values, self.template) if self.edited else None,
+                    mask=torch.from_numpy(self.mask) if self.edited else None,
+                    blend_frames=self.blend_s * lm.fps, style=style)
+
+    def finish(self, x: torch.Tensor) -> np.ndarray:
+        out = self.lm.from_model_space(x, self.template)
+        if self.edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip
             # through normalisation cannot move a keyframe by a float ulp.
             out[:, self.mask] = self.values[self.mask].astype(np.float32)
@@ -290,14 +365,14 @@ class _Job:
     def provenance(self, seed: int) -> dict:
         return {"model": str(self.lm.path), "model_sha256": self.lm.sha256, "sampler": self.sampler,
                 "steps": self.steps, "guidance": self.guidance, "seed": seed,
-                "audio_encoder": self.lm.encoder_spec[0], "style": self.style_name,
+                "audio_encoder": self.lm.encoder_spec[0], "style": self.style,
                 "edit_blend_s": self.blend_s}
 
 
-def _style_tensor(lm: LoadedModel, style: str | None, samples: int) -> torch.Tensor | None:
+def _style_index(lm: LoadedModel, style: str | None) -> int | None:
     if style is None:
         return None
     styles = lm.config.get("styles", [])
     if style not in styles:
         raise ModelError(f"style {style!r} not in {lm.path} (has: {', '.join(styles) or 'none'})")
-    return torch.full((samples,), styles.index(style), dtype=torch.long)
+    return styles.index(style)

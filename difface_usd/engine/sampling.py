@@ -24,17 +24,25 @@ inside the box of the training data (per output in data space, per channel of ``
 space, and per output for the final decode). In-distribution trajectories never touch the box;
 it stops an ancestral chain that drifts off the data from running away.
 
-Noise is drawn from one seeded generator with a fixed chunk size, so results are bit-identical
-run to run; memory is linear in length.
+Noise is drawn from one seeded generator per clip with a fixed chunk size, so results are
+bit-identical run to run; memory is linear in length.
+
+Batches: ``sample_many`` runs one loop over clips of different lengths that share a model and a
+``SamplingPlan`` (the trunk in ``trunk.FastTrunk`` keeps each clip inside its own frames; every
+other step is per frame). ``sample`` is a batch of one, so a clip gives the same bits alone or in
+a batch.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import torch
+import torch.nn.functional as F
 
 from .diffusion import Scheduler, Step
 from .models import Condition, Denoiser
+from .trunk import ConditionTerms, FastTrunk
 
 CHUNK_FRAMES = 1024  # part of the noise stream: changing it changes every sample
 
@@ -111,98 +119,205 @@ class EditBlend:
         x0.add_(self.w_l[sl] * delta[:, self.left[sl]]).add_(self.w_r[sl] * delta[:, self.right[sl]])
 
 
+
+@dataclass(frozen=True)
+class SamplingPlan:
+    """What every clip of one sampling loop shares."""
+
+    scheduler: Scheduler
+    steps: int
+    guidance: float
+    samples: int = 1
+    bounds: dict | None = None      # the checkpoint's ``bounds.*`` tensors (module docstring)
+    space: str = "auto"             # "encoder", "data" or "auto" (encoder space when the input is linear)
+
+
+@dataclass
+class Clip:
+    """One clip's own inputs to a sampling loop.
+
+    ``known [T, out]`` and ``mask [T]`` (bool): frames under the mask are replaced in the predicted
+    x0 before every posterior step (and, for the head model, pasted clean into its input with flag
+    1), so the result equals ``known`` there exactly; ``blend_frames`` > 0 spreads each correction
+    over that many frames around its known frame (``EditBlend``). ``style [samples]``: style
+    indices. ``x_T``: optional starting noise ``[samples, T, out]`` (default: drawn from ``generator``).
+    """
+
+    cond: Condition
+    generator: torch.Generator
+    known: torch.Tensor | None = None
+    mask: torch.Tensor | None = None
+    blend_frames: float = 0.0
+    style: torch.Tensor | None = None
+    x_T: torch.Tensor | None = None
+
+    @property
+    def n_frames(self) -> int:
+        return self.cond.n_frames
+
+
+class _Edit:
+    """A clip's known frames in the space being sampled, and the blend that spreads them."""
+
+    def __init__(self, clip: Clip, known: torch.Tensor):
+        self.mask = clip.mask.bool()
+        self.known = known
+        self.blend = EditBlend(self.mask, clip.blend_frames) if clip.blend_frames > 0 else None
+
+    @staticmethod
+    def of(clip: Clip, known: torch.Tensor | None) -> "_Edit | None":
+        return None if clip.mask is None or not clip.mask.any() else _Edit(clip, known)
+
+    def impose(self, x0: torch.Tensor) -> None:
+        """Blend the corrections in and paste the known frames into ``x0 [S, T, D]``, in place."""
+        if self.blend is not None:
+            k = self.blend.known
+            self.blend.apply(x0, self.known[None, k] - x0[:, k])
+        x0.copy_(torch.where(self.mask[None, :, None], self.known[None], x0))
+
+
+class _Rows:
+    """Where each clip's samples live in the batch: rows ``c * S .. (c + 1) * S``, frames ``:n_c``."""
+
+    def __init__(self, clips: list[Clip], samples: int, width: int):
+        self.clips, self.samples, self.width = clips, samples, width
+
+    def views(self, buf: torch.Tensor):
+        """``(clip, buf[rows of the clip, :n_clip])`` for every clip."""
+        s = self.samples
+        for c, clip in enumerate(self.clips):
+            yield clip, buf[c * s:(c + 1) * s, : clip.n_frames]
+
+    def fill(self, buf: torch.Tensor, per_clip) -> torch.Tensor:
+        """Copy ``per_clip(clip) [S, n_clip, ...]`` into each clip's rows of ``buf`` (None: leave them)."""
+        for clip, view in self.views(buf):
+            value = per_clip(clip)
+            if value is not None:
+                view.copy_(value)
+        return buf
+
+
+class _Guidance:
+    """The trunk rows of one loop under classifier-free guidance ``uncond + s * (cond - uncond)``:
+    s = 1 and s = 0 run a single pass, otherwise both passes share their frame features."""
+
+    def __init__(self, trunk: FastTrunk, clips: list[Clip], plan: SamplingPlan):
+        s, g = plan.samples, plan.guidance
+        conds = [c.cond for c in clips for _ in range(s)]
+        nulls = {id(c): c.cond.zeros_like() for c in clips}
+        null_rows = [nulls[id(c)] for c in clips for _ in range(s)]
+        rows = conds if g == 1.0 else null_rows if g == 0.0 else conds + null_rows
+        self.distinct = len(conds)
+        self.guidance, self.trunk = g, trunk
+        self.terms: ConditionTerms = trunk.condition_terms(rows, list(range(self.distinct)) * (len(rows) // self.distinct))
+        styles = [c.style for c in clips]
+        if any(st is None for st in styles) and not all(st is None for st in styles):
+            raise ValueError("clips of one sampling loop must all have a style or all have none")
+        self.style = None if styles[0] is None else torch.cat(styles).repeat(len(rows) // self.distinct)
+
+    @property
+    def width(self) -> int:
+        return self.terms.layout.width
+
+    def features(self, h0: torch.Tensor) -> torch.Tensor:
+        h = self.trunk(h0, self.terms, self.style)
+        if h.shape[0] == self.distinct:
+            return h
+        h_cond, h_uncond = h[: self.distinct], h[self.distinct:]
+        return h_uncond.add_(h_cond - h_uncond, alpha=self.guidance)
+
+
 class DataSpaceState:
-    """x_t kept at full size ``[S, T, D]``, updated in place chunk by chunk."""
+    """x_t kept at full size ``[rows, width, D]``, updated in place."""
 
-    def __init__(self, model: Denoiser, x_T: torch.Tensor, known, mask, generator, blend: EditBlend | None,
-                 bounds: dict | None = None):
-        self.model, self.x, self.known, self.mask, self.gen = model, x_T, known, mask, generator
-        self.blend = blend
-        self.box = _box(bounds, "x0")
-        self.noise = torch.empty(x_T.shape[0], min(x_T.shape[1], CHUNK_FRAMES), x_T.shape[2])
+    def __init__(self, model: Denoiser, rows: _Rows, plan: SamplingPlan):
+        self.model, self.rows = model, rows
+        d = model.decoder.out_features
+        self.x = rows.fill(torch.zeros(len(rows.clips) * rows.samples, rows.width, d),
+                           lambda c: c.x_T if c.x_T is not None else draw_noise(torch.empty(rows.samples, c.n_frames, d),
+                                                                               c.generator))
+        self.edits = [_Edit.of(c, c.known) for c in rows.clips]
+        self.box = _box(plan.bounds, "x0")
+        self.known = self.mask = None
+        if any(self.edits):
+            self.known = rows.fill(torch.zeros_like(self.x), lambda c: None if c.mask is None else c.known)
+            mask = torch.zeros(self.x.shape[:2], dtype=torch.bool)
+            self.mask = rows.fill(mask, lambda c: None if c.mask is None else c.mask.bool())
 
-    def _edit(self, sl):
-        if self.mask is None:
-            return None, None
-        s = self.x.shape[0]
-        return self.known[None, sl].expand(s, -1, -1), self.mask[None, sl].expand(s, -1)
-
-    def frame_features(self, t: torch.Tensor) -> torch.Tensor:
-        return torch.cat([self.model.encode_frames(self.x[:, sl], t, *self._edit(sl))
-                          for sl in _chunks(self.x.shape[1])], dim=1)
+    def frame_projection(self) -> torch.Tensor:
+        return self.model.encoder(self.model.frame_input(self.x, self.known, self.mask))
 
     def step(self, h: torch.Tensor, step: Step) -> None:
-        delta = _known_corrections(self.model, h, self.known, self.blend, self.box)
-        for sl in _chunks(self.x.shape[1]):
-            x0 = _edited_x0(self.model, h, sl, self.box, self.known, self.mask, self.blend, delta)
-            xs = self.x[:, sl]
-            xs.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
-            if step.sigma > 0.0:
-                xs.add_(self.noise[:, : xs.shape[1]].normal_(generator=self.gen), alpha=step.sigma)
+        x0 = _decode(self.model, h, self.box, self.rows, self.edits)
+        self.x.mul_(step.c_xt).add_(x0, alpha=step.c_x0)
+        if step.sigma > 0.0:
+            _add_noise(self.x, self.rows, step.sigma)
 
-    def result(self) -> torch.Tensor:
-        return self.x
+    def result(self, h: torch.Tensor) -> list[torch.Tensor]:
+        return [view.clone() for _, view in self.rows.views(self.x)]
 
 
 class EncoderSpaceState:
-    """Only ``u_t = W_e x_t`` ``[S, T, C]`` is kept; the output is decoded once at the end."""
+    """Only ``u_t = W_e x_t`` ``[rows, width, C]`` is kept; the output is decoded once at the end."""
 
-    def __init__(self, model: Denoiser, u_T: torch.Tensor, known, mask, generator, out_features: int,
-                 blend: EditBlend | None, bounds: dict | None = None):
+    def __init__(self, model: Denoiser, rows: _Rows, plan: SamplingPlan):
         we = model.encoder.weight.detach().double()                  # [C, D]
-        self.model, self.u, self.mask, self.gen, self.blend = model, u_T, mask, generator, blend
+        self.model, self.rows = model, rows
         self.bias = model.encoder.bias.detach()
-        self.mix = (we @ model.decoder.weight.detach().double()).float()   # W_e W_d  [C, C]
-        self.offset = (we @ model.decoder.bias.detach().double()).float()  # W_e b_d  [C]
-        self.known = known
-        self.known_u = None if known is None else (known.double() @ we.T).float()   # W_e x_known [T, C]
-        self.chol = noise_factor(model)
-        self.out_features = out_features
-        self.h = None
-        self.box, self.u_box = _box(bounds, "x0"), _box(bounds, "u0")
+        self.mix = (we @ model.decoder.weight.detach().double()).float().T.contiguous()   # (W_e W_d)^T  [C, C]
+        self.offset = (we @ model.decoder.bias.detach().double()).float()                 # W_e b_d  [C]
+        self.chol = noise_factor(model).T.contiguous()
+        c = we.shape[0]
+        self.u = rows.fill(torch.zeros(len(rows.clips) * rows.samples, rows.width, c), self._u_T)
+        self.edits = [_Edit.of(clip, clip.known) for clip in rows.clips]
+        self.u_edits = [None if e is None else _Edit.of(clip, (clip.known.double() @ we.T).float())
+                        for clip, e in zip(rows.clips, self.edits)]   # W_e x_known [T, C]
+        self.box, self.u_box = _box(plan.bounds, "x0"), _box(plan.bounds, "u0")
 
-    def frame_features(self, t: torch.Tensor) -> torch.Tensor:
-        return self.model.embed(self.u + self.bias, t)
+    def _u_T(self, clip: Clip) -> torch.Tensor:
+        if clip.x_T is not None:
+            return clip.x_T @ self.model.encoder.weight.detach().T
+        z = draw_noise(torch.empty(self.rows.samples, clip.n_frames, self.chol.shape[0]), clip.generator)
+        return z @ self.chol
+
+    def frame_projection(self) -> torch.Tensor:
+        return self.u + self.bias
 
     def step(self, h: torch.Tensor, step: Step) -> None:
-        self.h = h
         if step.c_xt == 0.0 and step.sigma == 0.0:
             return                                   # the last step returns x0 itself: decode it
-        w0 = _clamp(torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix.T).view_as(self.u), self.u_box)
-        if self.mask is not None:
-            if self.blend is not None:
-                k = self.blend.known
-                self.blend.apply(w0, self.known_u[None, k] - w0[:, k])
-            torch.where(self.mask[None, :, None], self.known_u[None], w0, out=w0)
+        w0 = _clamp(torch.addmm(self.offset, h.reshape(-1, h.shape[-1]), self.mix).view_as(self.u), self.u_box)
+        for (_, view), edit in zip(self.rows.views(w0), self.u_edits):
+            if edit is not None:
+                edit.impose(view)
         self.u.mul_(step.c_xt).add_(w0, alpha=step.c_x0)
         if step.sigma > 0.0:
-            self.u.add_(draw_noise(torch.empty_like(self.u), self.gen) @ self.chol.T, alpha=step.sigma)
+            _add_noise(self.u, self.rows, step.sigma, self.chol)
 
-    def result(self) -> torch.Tensor:
-        s, n, _ = self.h.shape
-        out = torch.empty(s, n, self.out_features)
-        delta = _known_corrections(self.model, self.h, self.known, self.blend, self.box)
-        for sl in _chunks(n):
-            out[:, sl] = _edited_x0(self.model, self.h, sl, self.box, self.known, self.mask, self.blend, delta)
+    def result(self, h: torch.Tensor) -> list[torch.Tensor]:
+        out = []
+        for (clip, hv), edit in zip(self.rows.views(h), self.edits):
+            x0 = _clamp(self.model.decode_frames(hv), self.box)
+            if edit is not None:
+                edit.impose(x0)
+            out.append(x0)
         return out
 
 
-def _known_corrections(model: Denoiser, h: torch.Tensor, known, blend: EditBlend | None, box):
-    """``known - x0`` at the known frames ``[S, K, D]`` for the blend (the decoder is per frame, so
-    only those frames are decoded); None without a blend."""
-    if blend is None:
-        return None
-    return known[None, blend.known] - _clamp(model.decode_frames(h[:, blend.known]), box)
-
-
-def _edited_x0(model: Denoiser, h: torch.Tensor, sl: slice, box, known, mask, blend, delta) -> torch.Tensor:
-    """Decoded x0 of the frames ``sl``: kept in the box, corrections blended in, known frames pasted."""
-    x0 = _clamp(model.decode_frames(h[:, sl]), box)
-    if mask is not None:
-        if delta is not None:
-            blend.apply(x0, delta, sl)
-        torch.where(mask[None, sl, None], known[None, sl], x0, out=x0)
+def _decode(model: Denoiser, h: torch.Tensor, box, rows: _Rows, edits: list) -> torch.Tensor:
+    """Decoded x0 of every row: kept in the box, each clip's corrections blended in and known frames pasted."""
+    x0 = _clamp(model.decode_frames(h), box)
+    for (_, view), edit in zip(rows.views(x0), edits):
+        if edit is not None:
+            edit.impose(view)
     return x0
+
+
+def _add_noise(x: torch.Tensor, rows: _Rows, sigma: float, factor: torch.Tensor | None = None) -> None:
+    """``x += sigma * z`` with each clip's noise from its own generator (``z @ factor`` when given)."""
+    z = torch.zeros_like(x)
+    rows.fill(z, lambda c: draw_noise(torch.empty(rows.samples, c.n_frames, x.shape[-1]), c.generator))
+    x.add_(z if factor is None else (z.view(-1, z.shape[-1]) @ factor).view_as(z), alpha=sigma)
 
 
 def _box(bounds: dict | None, name: str):
@@ -223,40 +338,40 @@ def noise_factor(model: Denoiser) -> torch.Tensor:
     return torch.linalg.cholesky(cov + jitter * torch.eye(cov.shape[0], dtype=cov.dtype)).float()
 
 
-@torch.inference_mode()
-def sample(model: Denoiser, cond: Condition, scheduler: Scheduler, *, steps: int, samples: int,
-           out_features: int, guidance: float, generator: torch.Generator,
-           known: torch.Tensor | None = None, mask: torch.Tensor | None = None,
-           style: torch.Tensor | None = None, x_T: torch.Tensor | None = None,
-           blend_frames: float = 0.0, bounds: dict | None = None, space: str = "auto",
-           progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
-    """Draw ``samples`` sequences ``[samples, T, out_features]`` in the model's normalised space.
+def fast_trunk(model: Denoiser) -> FastTrunk:
+    """The model's inference trunk, rebuilt only when a weight changed in place (training)."""
+    version = sum(p._version for p in model.parameters())
+    cached = model.__dict__.get("_fast_trunk")
+    if cached is None or cached[0] != version:
+        cached = (version, FastTrunk(model))
+        model.__dict__["_fast_trunk"] = cached
+    return cached[1]
 
-    ``known [T, out]`` and ``mask [T]`` (bool): frames under the mask are replaced in the predicted
-    x0 before every posterior step (and, for the head model, pasted clean into its input with
-    flag 1), so the result equals ``known`` there exactly; ``blend_frames`` > 0 spreads each
-    correction over that many frames around its known frame (``EditBlend``). ``bounds``: the
-    checkpoint's ``bounds.*`` tensors (see the module docstring). ``x_T``: optional starting noise
-    ``[samples, T, out]`` (default: drawn from ``generator``). ``space``: ``"encoder"``, ``"data"``
-    or ``"auto"`` (encoder space whenever the model's input is linear).
-    """
-    n = cond.n_frames
-    mask = None if mask is None else mask.bool()
-    blend = EditBlend(mask, blend_frames) if mask is not None and mask.any() and blend_frames > 0 else None
-    use_encoder = model.linear_input if space == "auto" else space == "encoder"
-    if use_encoder:
-        if x_T is not None:
-            u_T = x_T @ model.encoder.weight.T
-        else:
-            u_T = draw_noise(torch.empty(samples, n, model.encoder.out_features), generator) @ noise_factor(model).T
-        state = EncoderSpaceState(model, u_T, known, mask, generator, out_features, blend, bounds)
-    else:
-        x = x_T.clone() if x_T is not None else draw_noise(torch.empty(samples, n, out_features), generator)
-        state = DataSpaceState(model, x, known, mask, generator, blend, bounds)
-    plan = scheduler.set_timesteps(steps)
-    for i, step in enumerate(plan):
-        h = guided_features(model, state.frame_features(torch.tensor([step.t])), cond, guidance, style)
+
+@torch.inference_mode()
+def sample_many(model: Denoiser, clips: list[Clip], plan: SamplingPlan, *,
+                progress: Callable[[int, int], None] | None = None) -> list[torch.Tensor]:
+    """Draw ``plan.samples`` sequences ``[samples, T_clip, out]`` per clip, in the model's
+    normalised space, in one loop; each clip's result is the same as ``sample`` of it alone."""
+    if not clips:
+        return []
+    guide = _Guidance(fast_trunk(model), clips, plan)
+    rows = _Rows(clips, plan.samples, guide.width)
+    use_encoder = model.linear_input if plan.space == "auto" else plan.space == "encoder"
+    state = (EncoderSpaceState if use_encoder else DataSpaceState)(model, rows, plan)
+    steps = plan.scheduler.set_timesteps(plan.steps)
+    embedding = model.step_embedding(torch.tensor([s.t for s in steps]))      # [steps, C]
+    h = None
+    for i, step in enumerate(steps):
+        h0 = F.silu(state.frame_projection()).add_(embedding[i])
+        h = guide.features(h0)
         state.step(h, step)
         if progress is not None:
-            progress(i + 1, len(plan))
-    return state.result()
+            progress(i + 1, len(steps))
+    return state.result(h)
+
+
+def sample(model: Denoiser, clip: Clip, plan: SamplingPlan, *,
+           progress: Callable[[int, int], None] | None = None) -> torch.Tensor:
+    """``plan.samples`` sequences ``[samples, T, out]`` for one clip (a batch of one)."""
+    return sample_many(model, [clip], plan, progress=progress)[0]
