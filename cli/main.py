@@ -14,6 +14,8 @@ import click
 COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("synth", "Make a new shot from an audio file and process it."),
     "process": ("process", "Run face and head diffusion on a stage and write a result layer."),
+    "batch": ("batch", "Process many shots (one idempotent task each), locally or on Dask."),
+    "farm": ("farm", "Write render-farm job templates (OpenJD) for shots."),
     "validate": ("validate", "Check a stage against the difface contract."),
     "preview": ("preview", "Render the composed stage to EXR frames, proxies and a movie."),
     "demo": ("demo", "Synthesize, process and render the bundled clip."),

@@ -110,10 +110,31 @@ class Models:
         return m
 
 
+_LOADED: dict[tuple, Models] = {}   # batch workers load each model once (keyed by the files' stats)
+
+
 def load_models(source: str | os.PathLike | Models | None = None) -> Models:
-    """``None``: the shipped models; a folder with ``face.*``/``head.*``; or one ``.safetensors``."""
+    """``None``: the shipped models; a folder with ``face.*``/``head.*``; or one ``.safetensors``.
+
+    Loaded once per process: a later call with unchanged files returns the same ``Models``.
+    """
     if isinstance(source, Models):
         return source
+    path = Path(source) if source is not None else DEFAULT_MODEL_DIR
+    key = (str(path.resolve()), *_file_stats(path))
+    if key not in _LOADED:
+        if len(_LOADED) >= 4:  # a few model sets per worker; do not hoard
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = _load_models(source)
+    return _LOADED[key]
+
+
+def _file_stats(path: Path) -> tuple:
+    files = [f for p in PARTS for f in paths_for(path / p)] if path.is_dir() else list(paths_for(path))
+    return tuple((f.name, f.stat().st_mtime_ns, f.stat().st_size) for f in files if f.is_file())
+
+
+def _load_models(source) -> Models:
     path = Path(source) if source is not None else DEFAULT_MODEL_DIR
     if source is None or path.is_dir():
         found = {p: LoadedModel.load(path / p) for p in PARTS if paths_for(path / p)[0].is_file()}
