@@ -107,10 +107,11 @@ def run_shot(task: ShotTask, *, engine=None, progress=None) -> ShotResult:
         summary = process_stage(task.stage, engine=engine, progress=progress, **task.kwargs())
     except Exception as exc:  # noqa: BLE001 - a shot's failure is its result, whatever it is
         message = str(exc) if isinstance(exc, DifaceError) else f"{type(exc).__name__}: {exc}"
-        return ShotResult(task.stage, "failed", task.output, message.splitlines()[0] if message else repr(exc),
-                          time.perf_counter() - clock, _worker(), {"traceback": traceback.format_exc()})
-    return ShotResult(task.stage, "written" if summary.written else "unchanged", summary.output, None,
-                      time.perf_counter() - clock, _worker(), summary.as_dict())
+        return ShotResult(task.stage, "failed", task.output, error=message.splitlines()[0] if message else repr(exc),
+                          seconds=time.perf_counter() - clock, worker=_worker(),
+                          summary={"traceback": traceback.format_exc()})
+    return ShotResult(task.stage, "written" if summary.written else "unchanged", summary.output,
+                      seconds=time.perf_counter() - clock, worker=_worker(), summary=summary.as_dict())
 
 
 def _worker() -> str:

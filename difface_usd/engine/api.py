@@ -60,7 +60,7 @@ class LoadedModel:
         st_path = paths_for(path)[0]
         template = extra["template"].numpy() if "template" in extra else None
         bounds = {k: v for k, v in extra.items() if k.startswith("bounds.")} or None
-        return cls(config["part"], model, config, st_path, sha256_file(st_path), template, bounds)
+        return cls(config["part"], model, config, st_path, sha256_file(st_path), template=template, bounds=bounds)
 
     @property
     def fps(self) -> float:
@@ -285,7 +285,7 @@ class _LinePlan:
             if line.frames is not None and line.frames != n_frames:
                 raise EditError(f"frames={line.frames} disagrees with the audio's {n_frames} frames at {fps} fps")
         jobs = [_Job.plan(lm, line=line, n_frames=n_frames, unconditional=wav is None) for lm in loaded]
-        return cls(line, fps, n_frames, wav, sr, audio_hash, jobs)
+        return cls(line, fps, n_frames, wav=wav, sr=sr, audio_hash=audio_hash, jobs=jobs)
 
     def features(self, lm: LoadedModel, cache: dict) -> torch.Tensor | None:
         """The line's encoded audio for ``lm``'s encoder (face and head share one encoding)."""

@@ -1,0 +1,176 @@
+"""End-to-end speed as users see it: ``synthesize()``, ``difface batch`` vs ``difface process``, Dask.
+
+    .venv/bin/python benchmarks/bench_e2e.py [--only lines,batch,dask] [--rounds 3] [--threads 2]
+        [--lengths 2,4,10,60] [--batch-lines 20] [--dask-shots 8]
+
+* ``lines``: seconds of compute per second of audio of ``synthesize()`` with warm models (loaded
+  once, as a batch worker holds them; the audio-feature cache is cleared before every call, so
+  Whisper runs each time), shipped models, DDPM-500 at s = 0.5 and DDIM-50, speech input. Rounds
+  interleave every setting; the median is printed.
+* ``batch``: ``--batch-lines`` lines of 1-6 s (shots with the default head): one ``difface process``
+  per shot (a new process each, as a farm wrapper runs it) against one ``difface batch`` call
+  (models loaded once, lines denoised together), in lines per minute; model defaults (DDPM-500).
+* ``dask``: ``--dask-shots`` shots of 2 s on a LocalCluster of 1 and of 2 single-threaded workers
+  (workers started and models loaded before the clock starts), DDIM-50.
+
+Every figure is measured when the script runs; nothing is asserted. The official release is not
+run here (see docs/farm.md).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+SPEECH = sorted((ROOT / "tests" / "data" / "corpus_sample" / "audio").glob("*.wav"))
+
+
+def speech(seconds: float, offset: int = 0) -> tuple[np.ndarray, int]:
+    """``seconds`` of recorded TTS speech (the corpus sample, tiled), starting ``offset`` seconds in."""
+    from difface_usd.audio_io import load_audio
+
+    parts = [load_audio(p) for p in SPEECH]
+    sr = parts[0][1]
+    wav = np.concatenate([p[0] for p in parts])
+    start = (offset * sr) % len(wav)
+    need = int(seconds * sr)
+    reps = -(-(start + need) // len(wav))
+    return np.tile(wav, reps)[start:start + need].astype(np.float32), sr
+
+
+def bench_lines(lengths: list[float], rounds: int) -> None:
+    from difface_usd.engine.api import load_models, synthesize
+    from difface_usd.engine.audio import clear_memory_cache
+
+    models = load_models()
+    synthesize(speech(1.0), model=models, steps=2)            # warm: weights, Whisper, allocator
+    settings = [("ddpm", 500), ("ddim", 50)]
+    times: dict[tuple, list[float]] = {}
+    for r in range(rounds):
+        for sec in lengths:
+            for sampler, steps in settings:
+                audio = speech(sec, offset=r)
+                clear_memory_cache()
+                t0 = time.perf_counter()
+                synthesize(audio, model=models, sampler=sampler, steps=steps, guidance=0.5, seed=r)
+                times.setdefault((sec, sampler, steps), []).append((time.perf_counter() - t0) / sec)
+    print(f"synthesize(), warm shipped models, s = 0.5, median of {rounds} interleaved rounds "
+          "(s compute per s audio; face + head + Whisper):")
+    print(f"{'audio':>7} " + " ".join(f"{f'{s.upper()}-{n}':>12}" for s, n in settings))
+    for sec in lengths:
+        print(f"{sec:>6g}s " + " ".join(f"{statistics.median(times[(sec, s, n)]):>12.4f}" for s, n in settings))
+
+
+def make_shots(folder: Path, lengths: list[float]) -> list[Path]:
+    """Shots with the default head and speech lines of ``lengths`` seconds."""
+    import soundfile as sf
+
+    from difface_usd.assets import default_head
+    from difface_usd.stage.shot import write_head_asset, write_shot
+
+    head = default_head()
+    asset = write_head_asset(folder / "head.usda", head.points, head.faces, head.pivot)
+    shots = []
+    for i, sec in enumerate(lengths):
+        wav, sr = speech(sec, offset=3 * i)
+        sf.write(str(folder / f"line{i:03d}.wav"), wav, sr, subtype="PCM_16")
+        shots.append(write_shot(folder / f"sh{i:03d}.usda", asset, audio=str(folder / f"line{i:03d}.wav"),
+                                duration=sec, seed=i))
+    return shots
+
+
+def _difface(*args) -> None:
+    out = subprocess.run([sys.executable, "-m", "difface_cli.main", *map(str, args)], capture_output=True, text=True)
+    if out.returncode != 0:
+        raise SystemExit(f"difface {' '.join(map(str, args[:2]))} failed: {out.stderr[-500:]}")
+
+
+def bench_batch(n_lines: int, threads: int) -> None:
+    lengths = list(np.random.default_rng(0).uniform(1.0, 6.0, n_lines).round(2))
+    with tempfile.TemporaryDirectory() as tmp:
+        shots = make_shots(Path(tmp), lengths)
+        env_threads = {"OMP_NUM_THREADS": str(threads)}
+        os.environ.update(env_threads)
+        t0 = time.perf_counter()
+        for shot in shots:
+            _difface("process", shot, "--json", "--force")
+        one_by_one = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        _difface("batch", *shots, "--json", "--force", "--log-dir", Path(tmp) / "logs")
+        batched = time.perf_counter() - t0
+    print(f"{n_lines} lines of 1-6 s ({sum(lengths):.1f} s of audio), model defaults (DDPM-500), {threads} threads:")
+    print(f"  one difface process per shot: {one_by_one:7.1f} s = {60 * n_lines / one_by_one:6.1f} lines/min")
+    print(f"  one difface batch call:       {batched:7.1f} s = {60 * n_lines / batched:6.1f} lines/min "
+          f"({one_by_one / batched:.2f}x)")
+
+
+def _warm_worker() -> int:
+    from difface_usd.engine.api import load_models
+
+    load_models()
+    return os.getpid()
+
+
+def bench_dask(n_shots: int) -> None:
+    import logging
+
+    from distributed import Client, LocalCluster, wait
+
+    from difface_usd.batch import _dask_task, make_tasks
+
+    with tempfile.TemporaryDirectory() as tmp:
+        shots = make_shots(Path(tmp), [2.0] * n_shots)
+        tasks = make_tasks([str(s) for s in shots], sampler="ddim", steps=50, force=True)
+        wall = {}
+        for workers in (1, 2):
+            with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                              silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+                client.run(_warm_worker)
+                t0 = time.perf_counter()
+                futures = [client.submit(_dask_task, t, pure=False) for t in tasks]
+                wait(futures)
+                wall[workers] = time.perf_counter() - t0
+                failed = [f.result().error for f in futures if f.result().status == "failed"]
+                if failed:
+                    raise SystemExit(f"dask shots failed: {failed[:2]}")
+    print(f"Dask LocalCluster, {n_shots} shots of 2 s, DDIM-50, single-threaded workers (warm):")
+    print(f"  1 worker {wall[1]:6.1f} s, 2 workers {wall[2]:6.1f} s: {wall[1] / wall[2]:.2f}x")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="lines,batch,dask")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--lengths", default="2,4,10,60")
+    ap.add_argument("--batch-lines", type=int, default=20)
+    ap.add_argument("--dask-shots", type=int, default=8)
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    print(f"difface end-to-end benchmark: torch {torch.__version__}, {args.threads} threads, "
+          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
+    only = set(args.only.split(","))
+    if "lines" in only:
+        bench_lines([float(x) for x in args.lengths.split(",")], args.rounds)
+    if "batch" in only:
+        bench_batch(args.batch_lines, args.threads)
+    if "dask" in only:
+        bench_dask(args.dask_shots)
+    print(f"load average {os.getloadavg()[0]:.1f} at end (the machine is shared: figures are noisy)")
+
+
+if __name__ == "__main__":
+    main()
