@@ -40,12 +40,17 @@ def _assert_same(a, b):
 
 
 @pytest.mark.parametrize("shipped", [False, True])
-def test_synthesize_many_is_bit_identical_to_each_line_alone(tiny_model, shipped):
+def test_synthesize_many_is_bit_identical_to_each_line_alone(tiny_model, shipped, monkeypatch):
     """Clips of different lengths (padding past a clip's end must not leak into it through the
     conv trunk), one with head keyframes, share one loop and still give each line's own bits."""
+    from difface_usd.engine import api
+
+    monkeypatch.setattr(api, "LOOP_COST_FRAMES", 10**6)            # one loop per part, whatever the lengths
     model = None if shipped else str(tiny_model)
     lines = _lines(n_frames_head_edit=72)
-    together = synthesize_many(lines, model=model)
+    seen = []
+    together = synthesize_many(lines, model=model, progress=lambda done, total: seen.append(total))
+    assert set(seen) == {4 + 4}                                     # one 4-step loop for face, one for head
     assert len({r.face.shape[1] for r in together}) == 4           # four different lengths
     for line, got in zip(lines, together):
         alone = synthesize(line.audio, model=model, seed=line.seed, samples=2, sampler="ddpm", steps=4,
@@ -54,6 +59,18 @@ def test_synthesize_many_is_bit_identical_to_each_line_alone(tiny_model, shipped
         assert np.isfinite(got.face).all() and np.isfinite(got.head).all()
     mask = lines[2].edits.head_mask
     assert np.array_equal(together[2].head[:, mask], np.full((2, 2, 3), 0.1, np.float32))
+
+
+def test_lines_are_bucketed_by_length_into_few_loops():
+    from difface_usd.engine.api import _buckets
+
+    class Plan:
+        def __init__(self, n):
+            self.n_frames = n
+
+    lengths = [900, 30, 35, 40, 100, 95, 90]
+    loops = [[p.n_frames for p, _ in b] for b in _buckets([(Plan(n), None) for n in lengths])]
+    assert loops == [[30, 35, 40], [90, 95, 100], [900]]
 
 
 def _shots(root: Path, lengths=(1.0, 1.6, 2.2)) -> list[Path]:

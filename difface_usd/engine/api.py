@@ -234,9 +234,10 @@ def synthesize_many(lines: list[Line], *, model=None,
     groups: dict[tuple, list] = {}
     for plan, job in jobs:
         groups.setdefault(job.batch_key(plan.line.samples), []).append((plan, job))
-    total, done = sum(members[0][1].steps for members in groups.values()), 0
+    loops = [bucket for members in groups.values() for bucket in _buckets(members)]
+    total, done = sum(members[0][1].steps for members in loops), 0
     features: dict[tuple, torch.Tensor] = {}
-    for members in groups.values():
+    for members in loops:
         lead = members[0][1]
         clips = [job.clip(plan.features(job.lm, features), plan.n_frames, plan.line.samples,
                           _part_seed(plan.line.seed, job.lm.part)) for plan, job in members]
@@ -246,6 +247,30 @@ def synthesize_many(lines: list[Line], *, model=None,
             plan.results[job.lm.part] = job.finish(x)
         done += lead.steps
     return [p.synthesis() for p in plans]
+
+
+# A loop's fixed cost per step, in frames of one sampled row: what one more loop costs next to
+# holding a shorter clip at a longer clip's length (every row of a loop runs at its longest length).
+LOOP_COST_FRAMES = 48
+
+
+def _buckets(members: list) -> list[list]:
+    """Split one group of ``(plan, job)`` into loops of similar lengths, minimising
+    ``sum(LOOP_COST_FRAMES + rows * longest)`` over the loops (exact, over the length order)."""
+    members = sorted(members, key=lambda m: m[0].n_frames)
+    n = len(members)
+    best, cut = [0.0] + [float("inf")] * n, [0] * (n + 1)
+    for i in range(1, n + 1):
+        longest = members[i - 1][0].n_frames
+        for j in range(i):
+            cost = best[j] + LOOP_COST_FRAMES + (i - j) * longest
+            if cost < best[i]:
+                best[i], cut[i] = cost, j
+    loops, i = [], n
+    while i > 0:
+        loops.append(members[cut[i]:i])
+        i = cut[i]
+    return loops[::-1]
 
 
 @dataclass
