@@ -98,13 +98,13 @@ def read_manifest(path: str | os.PathLike) -> list[str]:
     return [str(path.parent / s) for s in shots]
 
 
-def run_shot(task: ShotTask, *, engine=None, progress=None) -> ShotResult:
+def run_shot(task: ShotTask, *, synthesizer=None, progress=None) -> ShotResult:
     """Process one shot; any error becomes the result's ``error`` (one line, naming the file)."""
     from difface_usd.pipeline import process_stage
 
     clock = time.perf_counter()
     try:
-        summary = process_stage(task.stage, engine=engine, progress=progress, **task.kwargs())
+        summary = process_stage(task.stage, synthesizer=synthesizer, progress=progress, **task.kwargs())
     except Exception as exc:  # noqa: BLE001 - a shot's failure is its result, whatever it is
         message = str(exc) if isinstance(exc, DifaceError) else f"{type(exc).__name__}: {exc}"
         return ShotResult(task.stage, "failed", task.output, error=message.splitlines()[0] if message else repr(exc),
@@ -192,7 +192,7 @@ def run_local(tasks: list[ShotTask], *, workers: int = 8,
     def one(task: ShotTask) -> ShotResult:
         engine.enter()
         try:
-            result = run_shot(task, engine=engine)
+            result = run_shot(task, synthesizer=engine)
         finally:
             engine.leave()
         if on_done:

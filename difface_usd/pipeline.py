@@ -153,11 +153,11 @@ def _engine_edits(plan: Plan, fps: float, n_model: int):
     return edits
 
 
-def synthesize_target(plan: Plan, models, progress=None, engine=None) -> tuple[TargetResult, dict]:
-    """``engine``: a stand-in for ``engine.api.synthesize`` (the batch runner's, which batches lines)."""
+def synthesize_target(plan: Plan, models, progress=None, synthesizer=None) -> tuple[TargetResult, dict]:
+    """``synthesizer``: a stand-in for ``engine.api.synthesize`` (the batch runner's, which batches lines)."""
     from difface_usd.engine.api import synthesize
 
-    synthesize = engine or synthesize
+    synthesize = synthesizer or synthesize
     t = plan.target
     fps = next(m.fps for m in (models.face, models.head) if m is not None)
     n_model = t.shot.model_frames(fps) if t.audio is None else int(round(t.audio.duration * fps))
@@ -240,7 +240,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
                   model: str | None = None, samples: int | None = None, seed: int | None = None,
                   steps: int | None = None, sampler: str | None = None, guidance: float | None = None,
                   attach: bool = False, attach_to: str | None = None, force: bool = False,
-                  progress: Callable[[str, int, int], None] | None = None, engine=None) -> Summary:
+                  progress: Callable[[str, int, int], None] | None = None, synthesizer=None) -> Summary:
     """Synthesize every (or the chosen) difface prim of a stage into one result layer.
 
     Flags override the authored values for this run only. ``progress(prim, done, total)`` reports
@@ -281,7 +281,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
         for plan in plans:
             driver = plan.target.driver
             report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
-            result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report, engine)
+            result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report, synthesizer)
             results.append(result)
             engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
         timings["synthesize"] = time.perf_counter() - clock

@@ -90,12 +90,18 @@ def _sequential(shots, model):
     return out
 
 
-def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path, tiny_model):
+def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path, tiny_model, monkeypatch):
+    from difface_usd.engine import api
+
     shots = _shots(tmp_path)
     expected = _sequential(shots, tiny_model)
+    calls = []
+    real = api.synthesize_many
+    monkeypatch.setattr(api, "synthesize_many", lambda lines, **kw: calls.append(len(lines)) or real(lines, **kw))
     tasks = batch.make_tasks([str(s) for s in shots], model=str(tiny_model), sampler="ddpm", steps=4)
     results = batch.run_local(tasks, workers=3)
     assert [r.status for r in results] == ["written"] * 3, [r.error for r in results]
+    assert calls == [3]                                  # the three shots' lines went through one call
     assert _outputs(shots) == expected
     again = batch.run_local(tasks, workers=3)
     assert [r.status for r in again] == ["unchanged"] * 3
