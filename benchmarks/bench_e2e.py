@@ -1,17 +1,18 @@
 """End-to-end speed as users see it: ``synthesize()``, ``difface batch`` vs ``difface process``, Dask.
 
     .venv/bin/python benchmarks/bench_e2e.py [--only lines,batch,dask] [--rounds 3] [--threads 2]
-        [--lengths 2,4,10,60] [--batch-lines 20] [--dask-shots 8]
+        [--lengths 2,4,10,60] [--batch-lines 20] [--dask-shots 8] [--against /work/main]
 
 * ``lines``: seconds of compute per second of audio of ``synthesize()`` with warm models (loaded
   once, as a batch worker holds them; the audio-feature cache is cleared before every call, so
-  Whisper runs each time), shipped models, DDPM-500 at s = 0.5 and DDIM-50, speech input. Rounds
-  interleave every setting; the median is printed.
+  Whisper runs each time), shipped models, DDPM-500 at s = 0.5 and DDIM-50, speech input. Each
+  round is a fresh process; rounds interleave every setting (and, with ``--against DIR``, this
+  checkout with another, e.g. the code before a change); medians are printed.
 * ``batch``: ``--batch-lines`` lines of 1-6 s (shots with the default head): one ``difface process``
   per shot (a new process each, as a farm wrapper runs it) against one ``difface batch`` call
   (models loaded once, lines denoised together), in lines per minute; model defaults (DDPM-500).
 * ``dask``: ``--dask-shots`` shots of 2 s on a LocalCluster of 1 and of 2 single-threaded workers
-  (workers started and models loaded before the clock starts), DDIM-50.
+  (workers started, models and Whisper loaded before the clock starts), model defaults (DDPM-500).
 
 Every figure is measured when the script runs; nothing is asserted. The official release is not
 run here (see docs/farm.md).
@@ -19,6 +20,7 @@ run here (see docs/farm.md).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -32,7 +34,10 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+if "--child-root" in sys.argv:      # time another checkout's code (``--against``): import it first
+    sys.path.insert(0, sys.argv[sys.argv.index("--child-root") + 1])
+else:
+    sys.path.insert(0, str(ROOT))
 SPEECH = sorted((ROOT / "tests" / "data" / "corpus_sample" / "audio").glob("*.wav"))
 
 
@@ -49,27 +54,59 @@ def speech(seconds: float, offset: int = 0) -> tuple[np.ndarray, int]:
     return np.tile(wav, reps)[start:start + need].astype(np.float32), sr
 
 
-def bench_lines(lengths: list[float], rounds: int) -> None:
+SETTINGS = [("ddpm", 500), ("ddim", 50)]
+
+
+def time_lines(lengths: list[float], rnd: int) -> dict[str, float]:
+    """One round: s compute per s audio of ``synthesize()`` for every length and setting."""
     from difface_usd.engine.api import load_models, synthesize
     from difface_usd.engine.audio import clear_memory_cache
 
     models = load_models()
     synthesize(speech(1.0), model=models, steps=2)            # warm: weights, Whisper, allocator
-    settings = [("ddpm", 500), ("ddim", 50)]
-    times: dict[tuple, list[float]] = {}
-    for r in range(rounds):
-        for sec in lengths:
-            for sampler, steps in settings:
-                audio = speech(sec, offset=r)
-                clear_memory_cache()
-                t0 = time.perf_counter()
-                synthesize(audio, model=models, sampler=sampler, steps=steps, guidance=0.5, seed=r)
-                times.setdefault((sec, sampler, steps), []).append((time.perf_counter() - t0) / sec)
-    print(f"synthesize(), warm shipped models, s = 0.5, median of {rounds} interleaved rounds "
-          "(s compute per s audio; face + head + Whisper):")
-    print(f"{'audio':>7} " + " ".join(f"{f'{s.upper()}-{n}':>12}" for s, n in settings))
+    out = {}
     for sec in lengths:
-        print(f"{sec:>6g}s " + " ".join(f"{statistics.median(times[(sec, s, n)]):>12.4f}" for s, n in settings))
+        for sampler, steps in SETTINGS:
+            audio = speech(sec, offset=rnd)
+            clear_memory_cache()
+            t0 = time.perf_counter()
+            synthesize(audio, model=models, sampler=sampler, steps=steps, guidance=0.5, seed=rnd)
+            out[f"{sec:g}/{sampler}/{steps}"] = (time.perf_counter() - t0) / sec
+    return out
+
+
+def _child_round(root: str, lengths: list[float], rnd: int, threads: int) -> dict[str, float]:
+    """A round in a fresh process importing ``root``'s difface (its own venv when it has one)."""
+    python = Path(root) / ".venv" / "bin" / "python"
+    cmd = [str(python if python.is_file() else sys.executable), __file__, "--child-root", root, "--threads",
+           str(threads), "--lengths", ",".join(f"{x:g}" for x in lengths), "--child-round", str(rnd)]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
+    if out.returncode != 0:
+        raise SystemExit(f"round in {root} failed: {out.stderr[-800:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | None) -> None:
+    """Rounds interleave every length and setting (and, with ``against``, the two checkouts)."""
+    roots = [str(ROOT)] + ([against] if against else [])
+    times: dict[str, dict[str, list[float]]] = {r: {} for r in roots}
+    for rnd in range(rounds):
+        for root in roots:
+            for key, value in _child_round(root, lengths, rnd, threads).items():
+                times[root].setdefault(key, []).append(value)
+    print(f"synthesize(), warm shipped models, s = 0.5, speech, median of {rounds} interleaved rounds "
+          "(s compute per s audio; Whisper + face + head):")
+    head = " ".join(f"{f'{s.upper()}-{n}':>12}" for s, n in SETTINGS)
+    print(f"{'audio':>7} {head}" + (f"   | {against}: {head}   | speed-up" if against else ""))
+    for sec in lengths:
+        row = []
+        for root in roots:
+            row.append([statistics.median(times[root][f"{sec:g}/{s}/{n}"]) for s, n in SETTINGS])
+        line = f"{sec:>6g}s " + " ".join(f"{v:>12.4f}" for v in row[0])
+        if against:
+            line += "   | " + " ".join(f"{v:>12.4f}" for v in row[1]) + "   | " + " ".join(
+                f"{b / a:>5.2f}x" for a, b in zip(row[0], row[1]))
+        print(line)
 
 
 def make_shots(folder: Path, lengths: list[float]) -> list[Path]:
@@ -116,9 +153,10 @@ def bench_batch(n_lines: int, threads: int) -> None:
 
 
 def _warm_worker() -> int:
-    from difface_usd.engine.api import load_models
+    """Load the models and Whisper, and run torch's first calls, before the clock starts."""
+    from difface_usd.engine.api import synthesize
 
-    load_models()
+    synthesize(speech(1.0), steps=2)
     return os.getpid()
 
 
@@ -131,7 +169,7 @@ def bench_dask(n_shots: int) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         shots = make_shots(Path(tmp), [2.0] * n_shots)
-        tasks = make_tasks([str(s) for s in shots], sampler="ddim", steps=50, force=True)
+        tasks = make_tasks([str(s) for s in shots], force=True)
         wall = {}
         for workers in (1, 2):
             with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -144,7 +182,7 @@ def bench_dask(n_shots: int) -> None:
                 failed = [f.result().error for f in futures if f.result().status == "failed"]
                 if failed:
                     raise SystemExit(f"dask shots failed: {failed[:2]}")
-    print(f"Dask LocalCluster, {n_shots} shots of 2 s, DDIM-50, single-threaded workers (warm):")
+    print(f"Dask LocalCluster, {n_shots} shots of 2 s, model defaults (DDPM-500), single-threaded workers (warm):")
     print(f"  1 worker {wall[1]:6.1f} s, 2 workers {wall[2]:6.1f} s: {wall[1] / wall[2]:.2f}x")
 
 
@@ -156,15 +194,21 @@ def main() -> None:
     ap.add_argument("--lengths", default="2,4,10,60")
     ap.add_argument("--batch-lines", type=int, default=20)
     ap.add_argument("--dask-shots", type=int, default=8)
+    ap.add_argument("--against", metavar="DIR", help="also time another difface checkout (e.g. the main branch)")
+    ap.add_argument("--child-root", help=argparse.SUPPRESS)
+    ap.add_argument("--child-round", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(args.threads)
+    if args.child_root:
+        print(json.dumps(time_lines([float(x) for x in args.lengths.split(",")], args.child_round)))
+        return
     print(f"difface end-to-end benchmark: torch {torch.__version__}, {args.threads} threads, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     only = set(args.only.split(","))
     if "lines" in only:
-        bench_lines([float(x) for x in args.lengths.split(",")], args.rounds)
+        bench_lines([float(x) for x in args.lengths.split(",")], args.rounds, args.threads, args.against)
     if "batch" in only:
         bench_batch(args.batch_lines, args.threads)
     if "dask" in only:
