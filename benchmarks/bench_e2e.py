@@ -160,30 +160,67 @@ def _warm_worker() -> int:
     return os.getpid()
 
 
-def bench_dask(n_shots: int) -> None:
+def _burn(_=None) -> float:
+    t0, x = time.perf_counter(), 0
+    for i in range(15_000_000):
+        x += i
+    return time.perf_counter() - t0
+
+
+def machine_ceiling(rounds: int) -> float:
+    """Throughput of 2 processes over 1 on the same pure-Python work, here and now: what any
+    2-worker speed-up can reach (on a shared machine whose scheduler shares CPU per session, ~1)."""
+    import multiprocessing as mp
+
+    ratios = []
+    for _ in range(rounds):
+        walls = {}
+        for n in (1, 2):
+            with mp.get_context("spawn").Pool(n) as pool:
+                pool.map(_burn, range(n))                       # start-up outside the clock
+                t0 = time.perf_counter()
+                pool.map(_burn, range(2 * n))
+                walls[n] = time.perf_counter() - t0
+        ratios.append(2 * walls[1] / walls[2])
+    return statistics.median(ratios)
+
+
+def bench_dask(n_shots: int, rounds: int) -> None:
+    """Rounds alternate 1 and 2 workers (a fresh cluster each); medians are printed."""
     import logging
 
     from distributed import Client, LocalCluster, wait
 
     from difface_usd.batch import _dask_task, make_tasks
 
+    wall: dict[int, list[float]] = {1: [], 2: []}
+    task_s: dict[int, list[float]] = {1: [], 2: []}
     with tempfile.TemporaryDirectory() as tmp:
         shots = make_shots(Path(tmp), [2.0] * n_shots)
         tasks = make_tasks([str(s) for s in shots], force=True)
-        wall = {}
-        for workers in (1, 2):
-            with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                              silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
-                client.run(_warm_worker)
-                t0 = time.perf_counter()
-                futures = [client.submit(_dask_task, t, pure=False) for t in tasks]
-                wait(futures)
-                wall[workers] = time.perf_counter() - t0
-                failed = [f.result().error for f in futures if f.result().status == "failed"]
+        for _ in range(rounds):
+            for workers in (1, 2):
+                with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+                    client.run(_warm_worker)
+                    t0 = time.perf_counter()
+                    futures = [client.submit(_dask_task, t, pure=False) for t in tasks]
+                    wait(futures)
+                    wall[workers].append(time.perf_counter() - t0)
+                    results = [f.result() for f in futures]
+                failed = [r.error for r in results if r.status == "failed"]
                 if failed:
                     raise SystemExit(f"dask shots failed: {failed[:2]}")
-    print(f"Dask LocalCluster, {n_shots} shots of 2 s, model defaults (DDPM-500), single-threaded workers (warm):")
-    print(f"  1 worker {wall[1]:6.1f} s, 2 workers {wall[2]:6.1f} s: {wall[1] / wall[2]:.2f}x")
+                if workers == 2 and len({r.worker for r in results}) != 2:
+                    print("  (warning: one worker ran every task)")
+                task_s[workers].append(statistics.median(r.seconds for r in results))
+    w1, w2 = statistics.median(wall[1]), statistics.median(wall[2])
+    print(f"Dask LocalCluster, {n_shots} shots of 2 s, model defaults (DDPM-500), single-threaded workers (warm), "
+          f"median of {rounds} alternating rounds:")
+    print(f"  1 worker {w1:6.1f} s, 2 workers {w2:6.1f} s: {w1 / w2:.2f}x; median task "
+          f"{statistics.median(task_s[1]):.1f} s vs {statistics.median(task_s[2]):.1f} s "
+          "(a task slower with 2 workers means the second found no free core)")
+    print(f"  control: 2 processes over 1 on pure-Python work in this session now: {machine_ceiling(rounds):.2f}x")
 
 
 def main() -> None:
@@ -212,7 +249,7 @@ def main() -> None:
     if "batch" in only:
         bench_batch(args.batch_lines, args.threads)
     if "dask" in only:
-        bench_dask(args.dask_shots)
+        bench_dask(args.dask_shots, args.rounds)
     print(f"load average {os.getloadavg()[0]:.1f} at end (the machine is shared: figures are noisy)")
 
 
