@@ -39,7 +39,8 @@ def job_template(shots: list[str], *, name: str = "difface", chunks: list[str] |
     extra = _override_args(overrides or {})
     if chunks:
         task_param = {"name": "Manifest", "type": "PATH", "range": chunks}
-        args = ["batch", "--manifest", "{{Task.Param.Manifest}}", "--json", "--log-dir", "{{Session.WorkingDirectory}}/logs"]
+        args = ["batch", "--manifest", "{{Task.Param.Manifest}}", "--json",
+                "--log-dir", "{{Session.WorkingDirectory}}/logs"]
     else:
         task_param = {"name": "Shot", "type": "PATH", "range": shots}
         args = ["process", "{{Task.Param.Shot}}", "--json"]

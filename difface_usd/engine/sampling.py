@@ -207,13 +207,13 @@ class _Guidance:
         nulls = {id(c): c.cond.zeros_like() for c in clips}
         null_rows = [nulls[id(c)] for c in clips for _ in range(s)]
         rows = conds if g == 1.0 else null_rows if g == 0.0 else conds + null_rows
-        self.distinct = len(conds)
+        self.distinct, passes = len(conds), len(rows) // len(conds)
         self.guidance, self.trunk = g, trunk
-        self.terms: ConditionTerms = trunk.condition_terms(rows, list(range(self.distinct)) * (len(rows) // self.distinct))
+        self.terms: ConditionTerms = trunk.condition_terms(rows, list(range(self.distinct)) * passes)
         styles = [c.style for c in clips]
         if any(st is None for st in styles) and not all(st is None for st in styles):
             raise ValueError("clips of one sampling loop must all have a style or all have none")
-        self.style = None if styles[0] is None else torch.cat(styles).repeat(len(rows) // self.distinct)
+        self.style = None if styles[0] is None else torch.cat(styles).repeat(passes)
 
     @property
     def width(self) -> int:
@@ -233,9 +233,8 @@ class DataSpaceState:
     def __init__(self, model: Denoiser, rows: _Rows, plan: SamplingPlan):
         self.model, self.rows = model, rows
         d = model.decoder.out_features
-        self.x = rows.fill(torch.zeros(len(rows.clips) * rows.samples, rows.width, d),
-                           lambda c: c.x_T if c.x_T is not None else draw_noise(torch.empty(rows.samples, c.n_frames, d),
-                                                                               c.generator))
+        self.x = rows.fill(torch.zeros(len(rows.clips) * rows.samples, rows.width, d), lambda c: c.x_T if c.x_T
+                           is not None else draw_noise(torch.empty(rows.samples, c.n_frames, d), c.generator))
         self.edits = [_Edit.of(c, c.known) for c in rows.clips]
         self.box = _box(plan.bounds, "x0")
         self.known = self.mask = None
