@@ -166,9 +166,11 @@ def _engine_edits(plan: Plan, fps: float, n_model: int):
     return edits
 
 
-def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, dict]:
+def synthesize_target(plan: Plan, models, progress=None, synthesizer=None) -> tuple[TargetResult, dict]:
+    """``synthesizer``: a stand-in for ``engine.api.synthesize`` (the batch runner's, which batches lines)."""
     from difface_usd.engine.api import synthesize
 
+    synthesize = synthesizer or synthesize
     t = plan.target
     fps = next(m.fps for m in (models.face, models.head) if m is not None)
     n_model = t.shot.model_frames(fps) if t.audio is None else int(round(t.audio.duration * fps))
@@ -288,12 +290,12 @@ def check_placement(stage, plans: list[Plan], out: str, target_layer, attach: bo
                        if w.split(": ")[0] not in covered]
 
 
-def synthesize_all(plans: list[Plan], loaded: dict, progress=None) -> tuple[list[TargetResult], dict]:
+def synthesize_all(plans: list[Plan], loaded: dict, progress=None, synthesizer=None) -> tuple[list[TargetResult], dict]:
     results, engine = [], {}
     for plan in plans:
         driver = plan.target.driver
         report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
-        result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
+        result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report, synthesizer)
         results.append(result)
         engine[driver] = {"prims": plan.target.prims, "engine": engine_record(engine_prov)}
         if result.skel is not None:
@@ -306,7 +308,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
                   steps: int | None = None, sampler: str | None = None, guidance: float | None = None,
                   attach: bool = False, attach_to: str | None = None, force: bool = False,
                   output_roots: list[str] | tuple[str, ...] = (),
-                  progress: Callable[[str, int, int], None] | None = None) -> Summary:
+                  progress: Callable[[str, int, int], None] | None = None, synthesizer=None) -> Summary:
     """Synthesize every (or the chosen) difface prim of a stage into one result layer.
 
     Flags override the authored values for this run only. ``progress(prim, done, total)`` reports
@@ -340,7 +342,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     written = force or previous is None or previous.get("requestHash") != request
     if written:
         clock = time.perf_counter()
-        results, engine = synthesize_all(plans, loaded, progress)
+        results, engine = synthesize_all(plans, loaded, progress, synthesizer)
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),

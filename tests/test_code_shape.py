@@ -1,17 +1,13 @@
 """The charter's shape rules, checked with ``ast`` over the product's code (difface_usd, hydra_preview,
 cli): no function longer than 80 lines, no call of our own code with more than 5 positional
 arguments (calls into other libraries, e.g. OpenImageIO's, keep those libraries' signatures).
-
-``EXEMPT``: engine/api.py and engine/sampling.py are being rewritten for speed under issue #12,
-which owns their shape (``_Job.plan``, ``_edited_x0``, ``sample``); remove them from the set
-once that lands.
 """
 import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("difface_usd", "hydra_preview", "cli")
-EXEMPT = {"difface_usd/engine/api.py", "difface_usd/engine/sampling.py"}
+EXEMPT: set[str] = set()          # paths (relative to the repo) that may break the rules, with a reason
 MAX_LINES = 80
 MAX_POSITIONAL = 5
 
@@ -56,7 +52,7 @@ def _called_name(call: ast.Call, external: set[str]) -> str | None:
 
 def test_the_walk_sees_the_product():
     modules = _modules()
-    assert len(modules) > 80 and "difface_usd/engine/training.py" in modules and EXEMPT <= set(modules)
+    assert len(modules) > 80 and "difface_usd/engine/training.py" in modules
 
 
 def test_no_function_over_80_lines():
