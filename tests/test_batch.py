@@ -12,7 +12,7 @@ import pytest
 from difface_usd import batch
 from difface_usd.engine.api import Edits, Line, synthesize, synthesize_many
 from difface_usd.pipeline import process_stage
-from helpers_usd import digest_files, tiny_model, tiny_shot, write_wav  # noqa: F401
+from helpers_usd import digest_files, tiny_shot, write_wav
 
 SR = 16000
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from helpers_usd import tiny_model, tiny_shot  # noqa: F401
+from helpers_usd import tiny_shot
 
 openjd_model = pytest.importorskip("openjd.model")
 
