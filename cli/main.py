@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("evaluate", "Compute metrics for a model on a dataset split."),
     "corpus": ("corpus", "Build the synthetic speech-to-motion corpus."),
     "asset": ("asset", "Build the default head asset from anny's CC0 data."),
+    "bind": ("bind", "Bind a character head mesh of any topology to the face model."),
+    "character": ("character", "Make a test character from the default head (remeshed, stylised)."),
 }
 
 

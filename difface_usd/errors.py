@@ -34,3 +34,8 @@ class OutputError(DifaceError):
 
 class DatasetError(DifaceError):
     """Dataset folder, clip or pickle missing, malformed or unsafe."""
+
+
+class BindingError(DifaceError):
+    """A character mesh cannot be bound (not a head, broken mesh, bad landmarks) or its binding does
+    not belong to it."""

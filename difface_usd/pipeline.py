@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from difface_usd import __version__
+from difface_usd import __version__, bound
 from difface_usd.errors import OutputError, StageError, TopologyError
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
@@ -35,6 +35,7 @@ class Plan:
     edits: list[Edit]
     face: PartPlan | None = None
     head: PartPlan | None = None
+    binding: object | None = None     # difface_usd.characters.Binding of a bound character mesh
 
 
 @dataclass
@@ -115,6 +116,7 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
             "head": [t.head.pivot.tolist(), t.head.own_ops] if t.head else None,
             "edits": [e.key for e in plan.edits],
             "facePlan": _part_fingerprint(plan.face), "headPlan": _part_fingerprint(plan.head),
+            "binding": plan.binding.digest() if plan.binding is not None else None,
         })
     blob = json.dumps({"tool": __version__, "targets": items}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()
@@ -147,7 +149,8 @@ def _engine_edits(plan: Plan, fps: float, n_model: int):
     t = plan.target
     edits = Edits()
     if plan.face is not None:
-        edits.face_values, edits.face_mask = face_known(plan.face, t.shot, fps, n_model, t.face.rest)
+        values, edits.face_mask = face_known(plan.face, t.shot, fps, n_model, t.face.rest)
+        edits.face_values = bound.to_engine(plan, values)
     if plan.head is not None:
         edits.head_values, edits.head_mask = head_known(plan.head, t.shot, fps, n_model)
     return edits
@@ -165,12 +168,13 @@ def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, 
         sampler=t.settings.sampler, guidance=t.settings.guidance,
         edits=_engine_edits(plan, fps, n_model) if plan.edits else None,
         frames=n_model if t.audio is None else None,
-        template=t.face.rest if t.face else None, parts=t.parts, progress=progress,
+        template=bound.engine_template(plan), parts=t.parts, progress=progress,
         style=t.settings.style or None)
     result = TargetResult(t.shot)
     if t.face is not None:
         result.face_path = t.face.path
-        result.points = paste(face_on_stage(synthesis.face, synthesis.fps, t.shot), plan.face)
+        on_stage = face_on_stage(bound.from_engine(plan, synthesis.face), synthesis.fps, t.shot)
+        result.points = paste(bound.blend_keys(on_stage, plan, t.shot.tcps), plan.face)
     if t.head is not None:
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
         result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
@@ -197,7 +201,9 @@ def read_plans(stage, prims: list[str] | None, output: str | None, overrides: di
         # Read the stage as it is without this result: the rerun and the edits see the same inputs.
         stage.MuteLayer(used[0].identifier)
         targets = find_targets(stage, prims, **overrides)
-    return plan_edits(stage, targets, out), out
+    plans = plan_edits(stage, targets, out)
+    bound.attach_bindings(stage, plans)
+    return plans, out
 
 
 def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
@@ -209,7 +215,11 @@ def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
         key = plan.target.settings.model or ""
         if key not in loaded:
             loaded[key] = load_models(plan.target.settings.model)
-        check_topology(plan.target, loaded[key].face if plan.target.face else None)
+        face_model = loaded[key].face if plan.target.face else None
+        if plan.binding is not None:
+            bound.check_bound(plan, face_model)
+        else:
+            check_topology(plan.target, face_model)
     hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
     return loaded, hashes
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 FACE_API = "DiffaceFaceAPI"
 HEAD_API = "DiffaceHeadAPI"
 EDIT_API = "DiffaceEditAPI"
+BINDING_API = "DiffaceBindingAPI"
+BINDING_PREFIX = "difface:binding"
 EDIT_PREFIX = "difface:edit"
 
 AUDIO_REL = "difface:audio"

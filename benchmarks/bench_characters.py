@@ -1,0 +1,162 @@
+"""Bound characters against the default head: lip agreement, closures, stray motion, triangle
+health and the cost of the transfer, all through ``process_stage`` on real stages.
+
+The remeshed default head (VTK decimate + subdivide: another vertex count and order) and the
+stylised head (wider mouth, bigger eyes, longer jaw, 10x, Z-up, eyeballs and a shoulder piece)
+are made with ``difface_usd.characters.make``, bound, and processed with the bundled demo line
+and the same seed as a shot of the default head itself (30 tcps: no resampling between them).
+
+    .venv/bin/python benchmarks/bench_characters.py [--seed 0] [--steps N --sampler ddim]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+TCPS = 30.0
+OPEN_RATIO = 0.4            # an open vowel "opens" when the aperture passes 40% of the clip's largest
+
+
+def composed_points(shot: Path, prim: str) -> np.ndarray:
+    from pxr import Usd
+
+    stage = Usd.Stage.Open(str(shot))
+    attr = stage.GetPrimAtPath(prim).GetAttribute("points")
+    return np.stack([np.asarray(attr.Get(t), np.float64) for t in attr.GetTimeSamples()])
+
+
+def open_vowel_rate(vertices, upper, lower, phonemes, fps, tolerance_s=0.06) -> float:
+    """Share of open vowels (the corpus rig's ``open`` visemes) whose aperture passes OPEN_RATIO x max."""
+    from difface_usd.corpus.visemes import VISEMES
+    from difface_usd.metrics import lip_aperture
+
+    aperture = lip_aperture(vertices, upper, lower)
+    times = np.arange(len(aperture)) / fps
+    hits = [aperture[(times >= s - tolerance_s) & (times <= e + tolerance_s)].max() > OPEN_RATIO * aperture.max()
+            for label, s, e in phonemes if VISEMES.get(label.lower().rstrip("012")) is not None
+            and VISEMES[label.lower().rstrip("012")].group == "open"]
+    return float(np.mean(hits)) if hits else float("nan")
+
+
+def triangle_health(rest: np.ndarray, frames: np.ndarray, triangles: np.ndarray, moving: np.ndarray) -> dict:
+    """Flipped triangles and the largest edge stretch / squash over frames (triangles that move)."""
+    tri = triangles[moving[triangles].any(axis=1)]
+
+    def normals_edges(p):
+        a, b, c = p[..., tri[:, 0], :], p[..., tri[:, 1], :], p[..., tri[:, 2], :]
+        n = np.cross(b - a, c - a)
+        return n, np.stack([np.linalg.norm(b - a, axis=-1), np.linalg.norm(c - b, axis=-1),
+                            np.linalg.norm(a - c, axis=-1)], axis=-1)
+
+    n0, e0 = normals_edges(rest)
+    n1, e1 = normals_edges(frames)
+    ratio = e1 / np.maximum(e0, 1e-12)
+    return {"triangles": int(len(tri)), "flipped": int(((n1 * n0).sum(axis=-1) < 0).any(axis=0).sum()),
+            "maxStretch": round(float(ratio.max()), 3), "maxSquash": round(float(1 / ratio.min()), 3)}
+
+
+def off_face_mm(rest, frames, face_ids, scale_to_mm) -> float:
+    off = np.ones(len(rest), bool)
+    off[face_ids] = False
+    return round(float(np.linalg.norm(frames[:, off] - rest[off], axis=-1).max() * scale_to_mm), 4)
+
+
+def process(shot: Path, args) -> tuple[float, dict]:
+    from difface_usd.pipeline import process_stage
+
+    started = time.perf_counter()
+    summary = process_stage(shot, attach=True, force=True, seed=args.seed, steps=args.steps, sampler=args.sampler)
+    return time.perf_counter() - started, summary.timings
+
+
+def make_shots(folder: Path, audio: Path) -> dict:
+    from difface_usd.assets import default_head
+    from difface_usd.characters import make
+    from difface_usd.stage.binding import bind_prim
+    from difface_usd.stage.character_asset import MESH, write_character_asset
+    from difface_usd.stage.shot import write_head_asset, write_shot
+
+    head = default_head()
+    (folder / "default").mkdir()
+    default_asset = write_head_asset(folder / "default" / "head.usda", head.points, head.faces, head.pivot)
+    shots = {"default": {"shot": write_shot(folder / "default" / "shot.usda", default_asset, audio=str(audio),
+                                            tcps=TCPS, duration=6.0), "prim": "/Shot/Head/Face"}}
+    for kind in ("remeshed", "stylised"):
+        (folder / kind).mkdir()
+        character = make.KINDS[kind]()
+        asset = write_character_asset(folder / kind / "asset.usda", character)
+        started = time.perf_counter()
+        binding, layer = bind_prim(asset, MESH)
+        shots[kind] = {"shot": write_shot(folder / kind / "shot.usda", layer, audio=str(audio), tcps=TCPS,
+                                          duration=6.0), "prim": "/Shot/Head/Geo", "binding": binding,
+                       "bindSeconds": round(time.perf_counter() - started, 3), "points": len(character.points),
+                       "triangles": character.faces, "mm": 1000.0 * character.meters_per_unit}
+    return shots
+
+
+def compare(shots: dict, phonemes, args) -> dict:
+    from difface_usd.assets import default_head
+    from difface_usd.metrics import bilabial_closure_rate, lip_aperture
+
+    head = default_head()
+    ref = shots["default"]["frames"]
+    up, low = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
+    report = {"default": {"closure": bilabial_closure_rate(ref, up, low, phonemes, TCPS),
+                          "openVowels": open_vowel_rate(ref, up, low, phonemes, TCPS),
+                          "processSeconds": round(shots["default"]["seconds"], 3)}}
+    for kind in ("remeshed", "stylised"):
+        s, b = shots[kind], shots[kind]["binding"]
+        frames, r = s["frames"], b.regions
+        entry = {"points": s["points"], "bindSeconds": s["bindSeconds"], "processSeconds": round(s["seconds"], 3),
+                 "closure": bilabial_closure_rate(frames, r["lip_upper_mid"], r["lip_lower_mid"], phonemes, TCPS),
+                 "openVowels": open_vowel_rate(frames, r["lip_upper_mid"], r["lip_lower_mid"], phonemes, TCPS),
+                 "offFaceMaxMm": off_face_mm(b.rest, frames, r["face"], s["mm"]),
+                 **triangle_health(b.rest, frames, s["triangles"], b.weights > 0)}
+        synth = np.broadcast_to(head.points, (len(ref), *head.points.shape)) + (ref - head.points)
+        started = time.perf_counter()
+        b.transfer(synth)
+        entry["transferSeconds"] = round(time.perf_counter() - started, 3)
+        entry["transferShareOfProcess"] = round(entry["transferSeconds"] / s["seconds"], 4)
+        if kind == "remeshed":
+            mine = lip_aperture(frames, r["lip_upper_mid"], r["lip_lower_mid"])
+            theirs = lip_aperture(ref, up, low)
+            entry["apertureRmsMm"] = round(float(np.sqrt(np.mean((mine - theirs) ** 2))), 4)
+            entry["apertureRmsMmRestRemoved"] = round(float(np.sqrt(np.mean(((mine - mine[0]) - (theirs - theirs[0])) ** 2))), 4)
+            mapped = (frames[:, b.inverse_vertices] * b.inverse_weights[None, :, :, None]).sum(axis=2)
+            lips = head.regions["lips"]
+            entry["lipVertexMeanMm"] = round(float(np.linalg.norm(mapped[:, lips] - ref[:, lips], axis=-1).mean() * 1000), 4)
+            entry["lipVertexMaxMm"] = round(float(np.linalg.norm(mapped[:, lips] - ref[:, lips], axis=-1).max() * 1000), 4)
+        report[kind] = entry
+    return report
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--sampler", default=None)
+    args = parser.parse_args()
+    import difface_usd
+
+    audio = Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
+    phonemes = json.loads(audio.with_suffix(".json").read_text())["phonemes"]
+    with tempfile.TemporaryDirectory() as tmp:
+        shots = make_shots(Path(tmp), audio)
+        for name, s in shots.items():
+            s["seconds"], s["timings"] = process(s["shot"], args)
+            s["frames"] = composed_points(s["shot"], s["prim"])
+        report = compare(shots, phonemes, args)
+    report["settings"] = {"seed": args.seed, "steps": args.steps, "sampler": args.sampler, "tcps": TCPS}
+    print(json.dumps(report, indent=2, default=float))
+
+
+if __name__ == "__main__":
+    main()

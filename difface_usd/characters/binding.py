@@ -1,0 +1,270 @@
+"""The binding of a character mesh to the template, and motion transfer through it.
+
+Each character vertex is stored as a point over one triangle of the fitted template: the
+triangle, barycentric coordinates of its projection and an offset along the triangle's normal.
+Transfer rebuilds that point on the deformed fitted template, so a triangle's rotation and stretch
+carry the offset (lips that roll, a jaw that swings), and adds the change to the character's own
+rest point, scaled back into the character's units. A weight per vertex fades the motion to rest
+where the template does not reach (back of head, neck and body pieces, separate parts).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import trimesh
+
+from difface_usd.characters.alignment import Similarity, auto_align, landmark_align
+from difface_usd.characters.fit import fit_template
+from difface_usd.characters.mesh import CharacterMesh
+from difface_usd.characters.regions import derive_regions, main_component_mask
+from difface_usd.characters.template import Template, default_template
+from difface_usd.errors import BindingError
+
+NOT_A_HEAD = 0.008          # m: median distance of the rigidly aligned template face beyond this: no head
+FAILED_FIT = 0.003          # m: median distance of the fitted face region beyond this: the fit failed
+FULL_WEIGHT, NO_WEIGHT = 0.004, 0.015   # m from the fitted template: full motion up to here, none beyond
+OUTSIDE_FULL, OUTSIDE_NONE = 0.25, 1.0  # barycentric overshoot: full motion up to here, none beyond
+MAX_CLOUD = 60_000          # character points used for the rigid alignment
+CHUNK = 16                  # frames transferred at once (bounds memory for 100k-vertex characters)
+NEAR_TRIANGLES = 24         # candidates when the closest triangle faces the other way
+REPORT_REGIONS = ("face", "lips", "jaw", "eyelids")
+
+
+@dataclass(frozen=True, eq=False)
+class Binding:
+    """Where each character vertex sits on the fitted template; ``transfer`` carries motion across.
+
+    Template space is the model's (metres, Y up, +Z forward); character space is the mesh's own.
+    """
+
+    template_points: np.ndarray      # [Vt, 3] the template's rest points
+    template_faces: np.ndarray       # [Ft, 3] the template's triangles (``triangles`` index these)
+    fitted: np.ndarray               # [Vt, 3] the template fitted onto the character, template space
+    triangles: np.ndarray            # [Vc] template triangle of each character vertex
+    barycentrics: np.ndarray         # [Vc, 2] (u, v) on that triangle's edges (b - a, c - a)
+    offsets: np.ndarray              # [Vc] along the triangle's unit normal, template metres
+    weights: np.ndarray              # [Vc] 1 = full motion, 0 = rest
+    similarity: Similarity           # character -> template space
+    rest: np.ndarray                 # [Vc, 3] the character's rest points, its own space
+    inverse_vertices: np.ndarray     # [Vt, 3] character vertices around each fitted template vertex
+    inverse_weights: np.ndarray      # [Vt, 3] their barycentric weights
+    mesh_hash: str
+    template_hash: str
+    pivot: np.ndarray                # [3] derived neck pivot, character space
+    regions: dict[str, np.ndarray] = field(default_factory=dict)
+    residuals_mm: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def vertex_count(self) -> int:
+        return len(self.rest)
+
+    def digest(self) -> str:
+        """sha256 of everything transfer reads: equal digests transfer identically."""
+        h = hashlib.sha256()
+        for a in (self.fitted, self.triangles, self.barycentrics, self.offsets, self.weights,
+                  self.similarity.matrix(), self.rest, self.inverse_vertices, self.inverse_weights):
+            h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        return h.hexdigest()
+
+    def _on_fitted(self, fitted: np.ndarray) -> np.ndarray:
+        """Character points rebuilt over ``fitted`` [Vt, 3] (template space): exact at rest."""
+        out = self._corners @ fitted
+        moving = self._used[2]
+        out[moving] += self.offsets[moving, None] * self._normals(fitted[None])[0]
+        return out
+
+    @functools.cached_property
+    def _corners(self) -> sp.csr_matrix:
+        """[Vc, Vt] barycentric weights of each character vertex's triangle corners."""
+        u, v = self.barycentrics[:, 0], self.barycentrics[:, 1]
+        weights = np.stack([1 - u - v, u, v], axis=1)
+        rows = np.repeat(np.arange(self.vertex_count), 3)
+        return sp.csr_matrix((weights.ravel(), (rows, self.template_faces[self.triangles].ravel())),
+                             shape=(self.vertex_count, len(self.template_points)))
+
+    @functools.cached_property
+    def _used(self) -> tuple[np.ndarray, np.ndarray]:
+        """(corner ids [3, U] of the triangles moving vertices are bound to, each moving vertex's index
+        into them, the moving vertices): vertices at rest need no normal."""
+        moving = np.flatnonzero(self.weights > 0)
+        used, index = np.unique(self.triangles[moving], return_inverse=True)
+        return np.ascontiguousarray(self.template_faces[used].T), index, moving
+
+    def _normals(self, fitted: np.ndarray) -> np.ndarray:
+        """Unit normals [F, M, 3] of each moving vertex's triangle on ``fitted`` [F, Vt, 3]."""
+        (a, b, c), index, _ = self._used
+        pa = fitted[:, a]
+        normal = np.cross(fitted[:, b] - pa, fitted[:, c] - pa)
+        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+        return normal[:, index]
+
+    def transfer(self, template_points: np.ndarray) -> np.ndarray:
+        """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
+        points ``[..., Vc, 3]`` in its own space (float32).
+
+        The motion of a bound point is the barycentric blend of its triangle's corner motion plus
+        its normal offset turned with the triangle: ``B d + h (n' - n)``.
+        """
+        x = np.asarray(template_points, dtype=np.float64)
+        if x.shape[-2:] != self.template_points.shape:
+            raise BindingError(f"transfer needs template points [..., {len(self.template_points)}, 3], "
+                               f"got {list(x.shape)}")
+        lead = x.shape[:-2]
+        flat = x.reshape(-1, *self.template_points.shape)
+        fitted = self.fitted.astype(np.float32)
+        rest_normals = self._normals(fitted[None])
+        moving = self._used[2]
+        offsets = self.offsets[moving].astype(np.float32)[None, :, None]
+        linear = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # invert_vector
+        out = np.empty((len(flat), self.vertex_count, 3), np.float32)
+        vt = len(self.template_points)
+        for start in range(0, len(flat), CHUNK):
+            d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
+            moved = (self._corners @ d.transpose(1, 0, 2).reshape(vt, -1)).reshape(self.vertex_count, -1, 3)
+            moved = moved.transpose(1, 0, 2).astype(np.float32)
+            moved[:, moving] += offsets * (self._normals(fitted + d) - rest_normals)
+            out[start:start + CHUNK] = self.rest + self.weights[:, None] * (moved @ linear)
+        return out.reshape(*lead, self.vertex_count, 3)
+
+    def to_template(self, character_points: np.ndarray) -> np.ndarray:
+        """Character points ``[..., Vc, 3]`` -> template points ``[..., Vt, 3]`` whose transfer
+        approximates them (the engine needs keyframes in template space; paste them exactly after)."""
+        c = np.asarray(character_points, dtype=np.float64)
+        moved = self.similarity.apply_vector(c - self.rest)                    # template units
+        around = (moved[..., self.inverse_vertices, :] * self.inverse_weights[:, :, None]).sum(axis=-2)
+        return (self.template_points + around).astype(np.float32)
+
+
+def _cloud(mesh: CharacterMesh) -> np.ndarray:
+    """Vertices and triangle centres: a point cloud dense enough for ICP on coarse meshes too."""
+    cloud = np.concatenate([mesh.points, mesh.points[mesh.triangles].mean(axis=1)])
+    step = max(1, len(cloud) // MAX_CLOUD)
+    return cloud[::step]
+
+
+def align(template: Template, mesh: CharacterMesh, landmarks: dict[str, int] | None) -> Similarity:
+    if landmarks:
+        return landmark_align(template, mesh.points, landmarks, mesh.name)
+    similarity, orientation, residual = auto_align(template, _cloud(mesh))
+    if residual > NOT_A_HEAD:
+        raise BindingError(f"{mesh.name}: does not look like a head: the best alignment ({orientation}) leaves the "
+                           f"template face {residual * 1000:.1f} mm from the mesh (a head fits within "
+                           f"{NOT_A_HEAD * 1000:.0f} mm); give --landmarks if it is one")
+    return similarity
+
+
+def _project(fitted_skin: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray):
+    """Closest skin triangle per point, preferring one that faces the same way (a vertex of the upper
+    lip must not land on the lower lip that touches it)."""
+    closest, dist, tri = trimesh.proximity.closest_point(fitted_skin, points)
+    wrong = np.einsum("ij,ij->i", fitted_skin.face_normals[tri], normals) < 0
+    if wrong.any():
+        from scipy.spatial import cKDTree
+
+        k = min(NEAR_TRIANGLES, len(fitted_skin.faces))
+        _, cand = cKDTree(fitted_skin.triangles_center).query(points[wrong], k=k)
+        tris = fitted_skin.triangles[cand.ravel()]
+        near = trimesh.triangles.closest_point(tris, np.repeat(points[wrong], k, axis=0))
+        d = np.linalg.norm(near - np.repeat(points[wrong], k, axis=0), axis=1).reshape(-1, k)
+        facing = np.einsum("ij,ij->i", fitted_skin.face_normals[cand.ravel()],
+                           np.repeat(normals[wrong], k, axis=0)).reshape(-1, k)
+        d = np.where(facing >= 0, d, d + 1.0)          # any facing triangle beats every other one
+        best = np.argmin(d, axis=1)
+        tri[wrong] = cand[np.arange(len(best)), best]
+        dist[wrong] = d[np.arange(len(best)), best] % 1.0
+    return tri, dist
+
+
+def _frame_coordinates(fitted_skin: trimesh.Trimesh, tri: np.ndarray, points: np.ndarray):
+    """(u, v) of the projection on each triangle's plane and the offset along its unit normal: exact."""
+    corners = fitted_skin.triangles[tri]
+    a, e1, e2 = corners[:, 0], corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    normal = fitted_skin.face_normals[tri]
+    rel = points - a
+    offset = np.einsum("ij,ij->i", rel, normal)
+    planar = rel - offset[:, None] * normal
+    gram = np.stack([np.einsum("ij,ij->i", e1, e1), np.einsum("ij,ij->i", e1, e2),
+                     np.einsum("ij,ij->i", e2, e2)], axis=1)
+    r1, r2 = np.einsum("ij,ij->i", planar, e1), np.einsum("ij,ij->i", planar, e2)
+    det = gram[:, 0] * gram[:, 2] - gram[:, 1] ** 2
+    u = (gram[:, 2] * r1 - gram[:, 1] * r2) / det
+    v = (gram[:, 0] * r2 - gram[:, 1] * r1) / det
+    return np.stack([u, v], axis=1), offset
+
+
+def _falloff(distance: np.ndarray) -> np.ndarray:
+    t = np.clip((NO_WEIGHT - distance) / (NO_WEIGHT - FULL_WEIGHT), 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def _inside(barycentrics: np.ndarray) -> np.ndarray:
+    """1 for a projection on or near its triangle, fading to 0 for one far outside it (a vertex over a
+    fold or the template's open edge, where the triangle's frame would swing it about)."""
+    u, v = barycentrics[:, 0], barycentrics[:, 1]
+    outside = -np.minimum(np.minimum(u, v), 1 - u - v)
+    return np.clip(1.0 - (outside - OUTSIDE_FULL) / (OUTSIDE_NONE - OUTSIDE_FULL), 0.0, 1.0)
+
+
+def _inverse(surface: trimesh.Trimesh, fitted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    closest, _, tri = trimesh.proximity.closest_point(surface, fitted)
+    corners = surface.faces[tri]
+    bary = trimesh.triangles.points_to_barycentric(surface.triangles[tri], closest)
+    return corners.astype(np.int64), np.clip(bary, 0.0, 1.0) / np.clip(bary, 0.0, 1.0).sum(axis=1, keepdims=True)
+
+
+def _residuals(template: Template, distance: np.ndarray) -> dict[str, float]:
+    out = {}
+    for name in REPORT_REGIONS:
+        d = distance[template.regions[name]] * 1000.0
+        out[f"{name}Median"] = round(float(np.median(d)), 4)
+        out[f"{name}P95"] = round(float(np.percentile(d, 95)), 4)
+    return out
+
+
+def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
+         template: Template | None = None) -> Binding:
+    """Fit the template to ``mesh`` and bind every vertex; raises BindingError for a failed fit."""
+    template = template or default_template()
+    similarity = align(template, mesh, landmarks)
+    surface = trimesh.Trimesh(similarity.apply(mesh.points), mesh.triangles, process=False)
+    main = _skin_part(template, surface)
+    anchors = None if not landmarks else {template.landmarks[k]: surface.vertices[v] for k, v in landmarks.items()}
+    fit = fit_template(template, trimesh.Trimesh(surface.vertices, mesh.triangles[main[mesh.triangles].all(axis=1)],
+                                                 process=False), landmarks=anchors)
+    residuals = _residuals(template, fit.distance)
+    if residuals["faceMedian"] > FAILED_FIT * 1000:
+        raise BindingError(f"{mesh.name}: the template fit failed: its face lies {residuals['faceMedian']:.1f} mm "
+                           f"(median) from the mesh, more than {FAILED_FIT * 1000:.0f} mm; give --landmarks")
+    skin = trimesh.Trimesh(fit.points, template.faces[template.skin_faces], process=False)
+    normals = surface.vertex_normals * _winding(surface, skin)
+    local, dist = _project(skin, surface.vertices, normals)
+    barycentrics, offsets = _frame_coordinates(skin, local, surface.vertices)
+    weights = np.where(main, _falloff(dist) * _inside(barycentrics), 0.0)
+    triangles = template.skin_faces[local]
+    inverse_vertices, inverse_weights = _inverse(surface, fit.points)
+    pivot = similarity.invert(template.pivot + (fit.points - template.points)[template.skin].mean(axis=0))
+    regions = derive_regions(template, fit.points, surface.vertices, triangles=triangles,
+                             barycentrics=barycentrics, weights=weights, components=main)
+    return Binding(template_points=template.points, template_faces=template.faces, fitted=fit.points,
+                   triangles=triangles, barycentrics=barycentrics, offsets=offsets, weights=weights,
+                   similarity=similarity, rest=mesh.points, inverse_vertices=inverse_vertices,
+                   inverse_weights=inverse_weights, mesh_hash=mesh.hash, template_hash=template.hash,
+                   pivot=pivot, regions=regions, residuals_mm=residuals)
+
+
+def _skin_part(template: Template, surface: trimesh.Trimesh) -> np.ndarray:
+    """The character's connected part that the aligned template skin lies on (its own skin)."""
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(template.points[template.skin]).query(surface.vertices)
+    return main_component_mask(surface.faces, len(surface.vertices), dist < FULL_WEIGHT)
+
+
+def _winding(surface: trimesh.Trimesh, skin: trimesh.Trimesh) -> float:
+    from difface_usd.characters.fit import orientation_sign
+
+    return orientation_sign(surface, skin.vertices, skin.vertex_normals) if len(surface.faces) else 1.0

@@ -1,0 +1,190 @@
+"""A character binding in USD: the DiffaceBindingAPI overlay layer ``difface bind`` writes, and
+``read_binding`` that turns it back into a ``difface_usd.characters.Binding``.
+
+The overlay holds ``over`` specs only and sublayers nothing: the asset itself is never written.
+A shot composes it by sublayering it (same prim paths) or by referencing it in place of the
+asset: the overlay then sublayers the asset (``wrap=True``) so it stands for the bound asset.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+from difface_usd.characters.alignment import Similarity
+from difface_usd.characters.binding import Binding
+from difface_usd.characters.mesh import CharacterMesh, mesh_hash
+from difface_usd.characters.template import default_template
+from difface_usd.errors import BindingError, StageError
+from difface_usd.stage import names
+from difface_usd.stage.layers import atomic_export, relative_asset_path
+
+V = Sdf.ValueTypeNames
+# attribute suffix -> (value type, Binding field); arrays as they are stored
+ARRAYS = {
+    "fitted": (V.Point3fArray, "fitted", np.float32), "triangles": (V.IntArray, "triangles", np.int32),
+    "barycentrics": (V.Float2Array, "barycentrics", np.float32), "offsets": (V.FloatArray, "offsets", np.float32),
+    "weights": (V.FloatArray, "weights", np.float32), "inverseVertices": (V.Int3Array, "inverse_vertices", np.int32),
+    "inverseWeights": (V.Float3Array, "inverse_weights", np.float32),
+}
+
+
+def attr_name(suffix: str) -> str:
+    return f"{names.BINDING_PREFIX}:{suffix}"
+
+
+def character_mesh(prim: Usd.Prim) -> CharacterMesh:
+    """The mesh's untimed points and faces, checked (BindingError names the prim)."""
+    if not prim or not prim.IsA(UsdGeom.Mesh):
+        raise StageError(f"{prim.GetPath() if prim else '?'}: not a Mesh prim")
+    mesh = UsdGeom.Mesh(prim)
+    points = mesh.GetPointsAttr().Get(Usd.TimeCode.Default())
+    counts = mesh.GetFaceVertexCountsAttr().Get()
+    indices = mesh.GetFaceVertexIndicesAttr().Get()
+    return CharacterMesh.from_polygons(str(prim.GetPath()), np.asarray(points if points is not None else []),
+                                       np.asarray(counts if counts is not None else [], np.int64),
+                                       np.asarray(indices if indices is not None else [], np.int64))
+
+
+def _set(prim: Usd.Prim, suffix: str, type_name, value) -> None:
+    prim.CreateAttribute(attr_name(suffix), type_name, custom=False, variability=Sdf.VariabilityUniform).Set(value)
+
+
+def _regions(binding: Binding) -> tuple[list[str], list[int], np.ndarray]:
+    keys = sorted(binding.regions)
+    ids = [np.asarray(binding.regions[k], np.int32) for k in keys]
+    return keys, [len(i) for i in ids], np.concatenate(ids) if ids else np.zeros(0, np.int32)
+
+
+def author_binding(prim: Usd.Prim, binding: Binding) -> None:
+    """Apply DiffaceBindingAPI to ``prim`` and author every binding attribute (current edit target)."""
+    prim.ApplyAPI(names.BINDING_API)
+    _set(prim, "vertexCount", V.Int, binding.vertex_count)
+    _set(prim, "meshHash", V.String, binding.mesh_hash)
+    _set(prim, "templateHash", V.String, binding.template_hash)
+    _set(prim, "transform", V.Matrix4d, Gf.Matrix4d(binding.similarity.matrix().tolist()))
+    _set(prim, "pivot", V.Point3f, Gf.Vec3f(*(float(x) for x in binding.pivot)))
+    for suffix, (type_name, field, dtype) in ARRAYS.items():
+        value = np.ascontiguousarray(getattr(binding, field), dtype=dtype)
+        _set(prim, suffix, type_name, type_name.type.pythonClass.FromNumpy(value))
+    keys, counts, ids = _regions(binding)
+    _set(prim, "regionNames", V.TokenArray, Vt.TokenArray(keys))
+    _set(prim, "regionCounts", V.IntArray, Vt.IntArray(counts))
+    _set(prim, "regionIndices", V.IntArray, Vt.IntArray.FromNumpy(ids))
+    _set(prim, "residualNames", V.TokenArray, Vt.TokenArray(list(binding.residuals_mm)))
+    _set(prim, "residuals", V.FloatArray, Vt.FloatArray([float(v) for v in binding.residuals_mm.values()]))
+
+
+def default_binding_path(asset: str | os.PathLike) -> Path:
+    asset = Path(asset).absolute()
+    return asset.with_name(f"{asset.stem}.binding.usda")
+
+
+def write_binding_layer(asset: str | os.PathLike, prim_path: str, binding: Binding, out: str | os.PathLike,
+                        *, wrap: bool = True) -> Path:
+    """Write the overlay ``out`` (atomically) with ``binding`` on ``prim_path``; the asset is untouched.
+
+    ``wrap``: the overlay sublayers the asset, so referencing it gives the bound asset.
+    """
+    asset, out = Path(asset).absolute(), Path(out).absolute()
+    if out.resolve() == asset.resolve():
+        raise StageError(f"{out}: is the asset itself; the binding goes into an overlay layer beside it")
+    source = Sdf.Layer.FindOrOpen(str(asset))
+    layer = Sdf.Layer.CreateAnonymous(out.suffix.lstrip("."))
+    for key in ("upAxis", "metersPerUnit"):
+        if source.pseudoRoot.HasInfo(key):
+            layer.pseudoRoot.SetInfo(key, source.pseudoRoot.GetInfo(key))
+    if source.HasDefaultPrim():
+        layer.defaultPrim = source.defaultPrim
+    layer.customLayerData = {"difface": {"binding": str(prim_path), "vertexCount": binding.vertex_count,
+                                         "meshHash": binding.mesh_hash, "residualsMm": binding.residuals_mm}}
+    stage = Usd.Stage.Open(layer)
+    author_binding(stage.OverridePrim(prim_path), binding)
+    del stage            # sublayer the asset only now: composing it from an anonymous layer cannot resolve it
+    if wrap:
+        layer.subLayerPaths.append(relative_asset_path(layer, asset, base=out.parent))
+    atomic_export(layer, out)
+    return out
+
+
+def _array(prim: Usd.Prim, suffix: str) -> np.ndarray:
+    value = prim.GetAttribute(attr_name(suffix)).Get()
+    if value is None:
+        raise BindingError(f"{prim.GetPath()}: {names.BINDING_API} lacks {attr_name(suffix)}; run difface bind again")
+    return np.asarray(value)
+
+
+def _check_belongs(prim: Usd.Prim, mesh: CharacterMesh, count: int, digest: str) -> None:
+    if count != mesh.n_vertices:
+        raise BindingError(f"{prim.GetPath()}: its binding was made for a mesh of {count} points, this mesh has "
+                           f"{mesh.n_vertices}; run difface bind on this mesh again")
+    if digest != mesh.hash:
+        raise BindingError(f"{prim.GetPath()}: its binding was made for another mesh (meshHash {digest[:12]}, this "
+                           f"mesh {mesh.hash[:12]}: points or faces changed); run difface bind on this mesh again")
+
+
+def read_binding(prim: Usd.Prim) -> Binding | None:
+    """The prim's binding (None without DiffaceBindingAPI); BindingError when it does not belong to
+    this mesh (point count or hash) or to the shipped template, or is incomplete."""
+    if not prim.HasAPI(names.BINDING_API):
+        return None
+    mesh = character_mesh(prim)
+    get = lambda suffix: prim.GetAttribute(attr_name(suffix)).Get()  # noqa: E731
+    _check_belongs(prim, mesh, int(get("vertexCount")), str(get("meshHash")))
+    template = default_template()
+    if str(get("templateHash")) != template.hash:
+        raise BindingError(f"{prim.GetPath()}: its binding was fitted to another template "
+                           f"({str(get('templateHash'))[:12]}); run difface bind again")
+    arrays = {field: _array(prim, suffix).astype(np.int64 if dtype == np.int32 else np.float64)
+              for suffix, (_, field, dtype) in ARRAYS.items()}
+    if len(arrays["triangles"]) != mesh.n_vertices or len(arrays["fitted"]) != template.n_vertices:
+        raise BindingError(f"{prim.GetPath()}: its binding arrays do not match the mesh and template sizes")
+    counts = _array(prim, "regionCounts").astype(np.int64)
+    ids = np.split(_array(prim, "regionIndices").astype(np.int64), np.cumsum(counts)[:-1])
+    regions = dict(zip([str(n) for n in get("regionNames")], ids)) if len(counts) else {}
+    residuals = dict(zip([str(n) for n in get("residualNames") or []], [float(v) for v in get("residuals") or []]))
+    return Binding(template_points=template.points, template_faces=template.faces,
+                   similarity=Similarity.from_matrix(np.array(get("transform"))), rest=mesh.points,
+                   mesh_hash=mesh.hash, template_hash=template.hash, pivot=np.asarray(get("pivot"), np.float64),
+                   regions=regions, residuals_mm=residuals, **arrays)
+
+
+__all__ = ["author_binding", "character_mesh", "default_binding_path", "mesh_hash", "read_binding",
+           "write_binding_layer"]
+
+
+def read_landmarks(path: str | os.PathLike) -> dict[str, int]:
+    """``{"nose_tip": 123, ...}`` from a JSON file; BindingError naming the file when malformed."""
+    import json
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise BindingError(f"{path}: cannot read landmarks ({exc})") from None
+    if not isinstance(data, dict) or not all(isinstance(k, str) for k in data):
+        raise BindingError(f"{path}: landmarks must be a JSON object of name -> vertex id")
+    for key, value in data.items():
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise BindingError(f"{path}: landmark {key!r} must be an integer vertex id, got {value!r}")
+    return data
+
+
+def bind_prim(asset: str | os.PathLike, prim_path: str, *, landmarks: dict[str, int] | None = None,
+              out: str | os.PathLike | None = None) -> tuple[Binding, Path]:
+    """Bind the mesh ``prim_path`` of ``asset`` and write the overlay (default ASSET.binding.usda)."""
+    from difface_usd.characters.binding import bind
+    from difface_usd.stage.stage_io import open_stage
+
+    out = Path(out).absolute() if out else default_binding_path(asset)
+    if out.suffix not in (".usda", ".usdc", ".usd"):
+        raise StageError(f"{out}: the binding layer must be a .usda, .usdc or .usd file")
+    if not out.parent.is_dir():
+        raise StageError(f"{out}: folder {out.parent} does not exist")
+    stage = open_stage(asset)
+    prim = stage.GetPrimAtPath(prim_path)
+    if not prim:
+        raise StageError(f"{prim_path}: no such prim on {asset}")
+    binding = bind(character_mesh(prim), landmarks=landmarks)
+    return binding, write_binding_layer(asset, prim_path, binding, out)
