@@ -20,6 +20,7 @@ COARSE_ITERATIONS = 15
 COARSE_STRIDE = 8           # every 8th template face vertex for trying the starts
 TRIM = 0.8                  # keep the closest 80 % of correspondences (extra geometry, uncovered parts)
 START_SCALES = 8           # start scales tried per orientation
+SCORE_PERCENTILE = 75      # heads score about 2 mm here, spheres, boxes and capsules above 13 mm
 TOP_SLICE = 0.35            # the top part of the template height, used to place a start guess
 # Character axes -> template axes (rows: template x, y, z in character coordinates), right-handed.
 ORIENTATIONS = {
@@ -104,7 +105,7 @@ def _start_guesses(template: Template, cloud: np.ndarray, rotation: np.ndarray) 
 
 def _icp(template_points: np.ndarray, tree: cKDTree, start: Similarity, iterations: int) -> tuple[Similarity, float]:
     """Trimmed similarity ICP of the character (``tree`` of its points, own space) onto
-    ``template_points``; (fit, median distance in template metres). Nearest neighbours do not change
+    ``template_points``; (fit, 75th-percentile distance in template metres). Nearest neighbours do not change
     under a similarity, so the template is mapped into the character's space and one tree serves all."""
     fit = start
     cloud = tree.data
@@ -117,13 +118,13 @@ def _icp(template_points: np.ndarray, tree: cKDTree, start: Similarity, iteratio
         if moved < 1e-6:
             break
     dist, _ = tree.query(fit.invert(template_points))
-    return fit, float(np.median(dist)) * fit.scale
+    return fit, float(np.percentile(dist, SCORE_PERCENTILE)) * fit.scale
 
 
 def auto_align(template: Template, cloud: np.ndarray) -> tuple[Similarity, str, float]:
-    """(similarity, orientation name, median distance in template metres) of the best start: every
+    """(similarity, orientation name, 75th-percentile distance in template metres) of the best start: every
     start is tried on a sparse sample of the template face, the winner refined on all of it."""
-    face = template.points[template.regions["face"]]
+    face = face_skin(template)
     tree = cKDTree(cloud)
     best = None
     for name, rotation in ORIENTATIONS.items():
@@ -133,6 +134,16 @@ def auto_align(template: Template, cloud: np.ndarray) -> tuple[Similarity, str, 
                 best = (fit, name, residual)
     fit, residual = _icp(face, tree, best[0], ICP_ITERATIONS)
     return fit, best[1], residual
+
+
+def face_skin(template: Template) -> np.ndarray:
+    """The template's moving skin (the face region without eyeballs, teeth and tongue)."""
+    return template.points[np.intersect1d(template.regions["face"], template.skin)]
+
+
+def refine(template: Template, cloud: np.ndarray, start: Similarity) -> tuple[Similarity, float]:
+    """ICP from a given start (landmarks): their few points leave millimetres to take up."""
+    return _icp(face_skin(template), cKDTree(cloud), start, ICP_ITERATIONS)
 
 
 def landmark_align(template: Template, points: np.ndarray, landmarks: dict[str, int], name: str) -> Similarity:

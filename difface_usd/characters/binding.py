@@ -17,14 +17,15 @@ import numpy as np
 import scipy.sparse as sp
 import trimesh
 
-from difface_usd.characters.alignment import Similarity, auto_align, landmark_align
+from difface_usd.characters.alignment import Similarity, auto_align, landmark_align, refine
+from difface_usd.characters.deformation import GradientTransfer
 from difface_usd.characters.fit import fit_template
 from difface_usd.characters.mesh import CharacterMesh
 from difface_usd.characters.regions import derive_regions, main_component_mask
 from difface_usd.characters.template import Template, default_template
 from difface_usd.errors import BindingError
 
-NOT_A_HEAD = 0.008          # m: median distance of the rigidly aligned template face beyond this: no head
+NOT_A_HEAD = 0.006          # m: 75th-percentile distance of the rigidly aligned face skin beyond this: no head
 FAILED_FIT = 0.003          # m: median distance of the fitted face region beyond this: the fit failed
 FULL_WEIGHT, NO_WEIGHT = 0.004, 0.015   # m from the fitted template: full motion up to here, none beyond
 OUTSIDE_FULL, OUTSIDE_NONE = 0.25, 1.0  # barycentric overshoot: full motion up to here, none beyond
@@ -87,6 +88,16 @@ class Binding:
                              shape=(self.vertex_count, len(self.template_points)))
 
     @functools.cached_property
+    def _gradients(self) -> GradientTransfer:
+        """The template's per-triangle deformation, re-solved on the fitted template: over the whole
+        connected part (skin) the character is bound to, so no patch floats free."""
+        from difface_usd.characters.regions import component_labels
+
+        labels = component_labels(self.template_faces, len(self.template_points))
+        part = np.isin(labels[self.template_faces[:, 0]], np.unique(labels[self.template_faces[self.triangles, 0]]))
+        return GradientTransfer(self.template_points, self.fitted, self.template_faces[part])
+
+    @functools.cached_property
     def _used(self) -> tuple[np.ndarray, np.ndarray]:
         """(corner ids [3, U] of the triangles moving vertices are bound to, each moving vertex's index
         into them, the moving vertices): vertices at rest need no normal."""
@@ -106,8 +117,9 @@ class Binding:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
         points ``[..., Vc, 3]`` in its own space (float32).
 
-        The motion of a bound point is the barycentric blend of its triangle's corner motion plus
-        its normal offset turned with the triangle: ``B d + h (n' - n)``.
+        The template's per-triangle deformation is first re-solved on the fitted template
+        (deformation transfer); a bound point then moves by the barycentric blend of its triangle's
+        corner motion plus its normal offset turned with the triangle: ``B d + h (n' - n)``.
         """
         x = np.asarray(template_points, dtype=np.float64)
         if x.shape[-2:] != self.template_points.shape:
@@ -123,7 +135,7 @@ class Binding:
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
         vt = len(self.template_points)
         for start in range(0, len(flat), CHUNK):
-            d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
+            d = self._gradients.motion(flat[start:start + CHUNK] - self.template_points).astype(np.float32)
             moved = (self._corners @ d.transpose(1, 0, 2).reshape(vt, -1)).reshape(self.vertex_count, -1, 3)
             moved = moved.transpose(1, 0, 2).astype(np.float32)
             moved[:, moving] += offsets * (self._normals(fitted + d) - rest_normals)
@@ -147,13 +159,17 @@ def _cloud(mesh: CharacterMesh) -> np.ndarray:
 
 
 def align(template: Template, mesh: CharacterMesh, landmarks: dict[str, int] | None) -> Similarity:
+    cloud = _cloud(mesh)
     if landmarks:
-        return landmark_align(template, mesh.points, landmarks, mesh.name)
-    similarity, orientation, residual = auto_align(template, _cloud(mesh))
+        similarity, residual = refine(template, cloud, landmark_align(template, mesh.points, landmarks, mesh.name))
+        how = "from the landmarks"
+    else:
+        similarity, orientation, residual = auto_align(template, cloud)
+        how = f"the best alignment ({orientation})"
     if residual > NOT_A_HEAD:
-        raise BindingError(f"{mesh.name}: does not look like a head: the best alignment ({orientation}) leaves the "
-                           f"template face {residual * 1000:.1f} mm from the mesh (a head fits within "
-                           f"{NOT_A_HEAD * 1000:.0f} mm); give --landmarks if it is one")
+        raise BindingError(f"{mesh.name}: does not look like a head: {how} leaves a quarter of the template face "
+                           f"over {residual * 1000:.1f} mm from the mesh (heads fit within {NOT_A_HEAD * 1000:.0f} mm)"
+                           + ("" if landmarks else "; give --landmarks if it is one"))
     return similarity
 
 

@@ -85,10 +85,10 @@ def fit_template(template: Template, surface: trimesh.Trimesh, *,
         shape = trimesh.Trimesh(current, faces, process=False)
         closest, _, ok = _targets(surface, current, shape.vertex_normals, reach, flip)
         w = ok.astype(np.float64) + anchors
-        goal = np.where(ok[:, None], closest, 0.0) + anchors[:, None] * anchor_at
+        pull = np.where(ok[:, None], closest - rest, 0.0) + anchors[:, None] * (anchor_at - rest)
         rows, at = _reverse_rows(shape, samples, reach)
         lhs = sp.diags(w) + REVERSE_WEIGHT * (rows.T @ rows) + stiffness * smooth + 1e-8 * sp.identity(len(skin))
-        rhs = w[:, None] * (goal - rest) + REVERSE_WEIGHT * (rows.T @ (at - rows @ rest))
+        rhs = pull + REVERSE_WEIGHT * (rows.T @ (at - rows @ rest))
         current = rest + splu(lhs.tocsc()).solve(rhs)
     _, dist, _ = trimesh.proximity.closest_point(surface, current)
     return Fit(_whole(template, skin, current), _spread(template, skin, dist))

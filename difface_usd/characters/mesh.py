@@ -23,12 +23,11 @@ def fan_triangles(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
     counts = np.asarray(counts, dtype=np.int64)
     indices = np.asarray(indices, dtype=np.int64)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    tris = []
-    for n in np.unique(counts):
-        first = starts[counts == n]
-        tris += [np.stack([indices[first], indices[first + j], indices[first + j + 1]], axis=1)
-                 for j in range(1, n - 1)]
-    return np.concatenate(tris).astype(np.int64) if tris else np.zeros((0, 3), np.int64)
+    per_face = np.maximum(counts - 2, 0)
+    face = np.repeat(np.arange(len(counts)), per_face)
+    j = np.arange(len(face)) - np.repeat(np.cumsum(per_face) - per_face, per_face) + 1
+    first = starts[face]
+    return np.stack([indices[first], indices[first + j], indices[first + j + 1]], axis=1).astype(np.int64)
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,0 +1,148 @@
+"""Binding the template to other head meshes and carrying motion across (pure geometry, no USD)."""
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from difface_usd.assets import ARKIT_INDEX, default_head
+from difface_usd.characters import Binding, CharacterMesh, bind
+from difface_usd.characters import make
+from difface_usd.errors import BindingError
+from difface_usd.metrics import lip_aperture
+
+
+def _mesh(name, points, faces):
+    return CharacterMesh.from_polygons(name, points, np.full(len(faces), 3), np.asarray(faces).ravel())
+
+
+@pytest.fixture(scope="module")
+def small():
+    c = make.remeshed(reduction=0.6, subdivide=0)
+    return c, bind(_mesh(c.name, c.points, c.faces))
+
+
+def _pose(**weights):
+    head = default_head()
+    w = np.zeros(len(head.blendshapes), np.float32)
+    for name, value in weights.items():
+        w[ARKIT_INDEX[name]] = value
+    return head.pose(w)
+
+
+def test_rest_transfers_to_rest_exactly_and_regions_are_derived(small):
+    c, b = small
+    assert isinstance(b, Binding) and b.vertex_count == len(c.points)
+    np.testing.assert_array_equal(b.transfer(default_head().points), c.points)
+    assert b.residuals_mm["faceMedian"] < 0.5 and b.residuals_mm["lipsP95"] < 1.0
+    assert len(b.regions["lip_upper_mid"]) == len(b.regions["lip_lower_mid"]) == 3
+    assert set(b.regions["lips"]) <= set(b.regions["face"]) and len(b.regions["jaw"]) > len(b.regions["lips"])
+    assert (b.weights == 1).mean() > 0.95               # the remeshed skin lies on the template all over
+
+
+def test_jaw_open_opens_the_character_mouth_like_the_template(small):
+    c, b = small
+    head = default_head()
+    posed = _pose(jawOpen=1.0)
+    moved = b.transfer(np.stack([head.points, posed]))
+    want = lip_aperture(np.stack([head.points, posed]), head.regions["lip_upper_mid"], head.regions["lip_lower_mid"])
+    got = lip_aperture(moved, b.regions["lip_upper_mid"], b.regions["lip_lower_mid"])
+    assert want[1] - want[0] > 30                       # mm: jawOpen opens the template wide
+    assert abs(got[1] - want[1]) < 2.0                  # open: the same mouth (coarse midline vertices at rest)
+    off = np.setdiff1d(np.arange(len(c.points)), b.regions["face"])
+    assert np.abs(moved[1, off] - c.points[off]).max() < 1e-3
+
+
+def test_a_turning_triangle_turns_the_normal_offset_with_it(small):
+    """Rigid motion of the template moves bound points rigidly: the offset is carried by the local
+    frame (a raw displacement copy would leave offset points behind)."""
+    c, b = small
+    head = default_head()
+    turn = Rotation.from_euler("x", 20, degrees=True).as_matrix()
+    moved = b.transfer((head.points - head.pivot) @ turn.T + head.pivot)
+    want = (c.points - head.pivot) @ turn.T + head.pivot
+    full = b.weights == 1
+    err = np.linalg.norm(moved[full] - want[full], axis=1)
+    assert err.max() < 1e-4
+    far = full & (np.abs(b.offsets) > 1e-4)
+    assert far.sum() > 10
+
+
+@pytest.mark.parametrize("axes,scale", [("y-up", 1.0), ("z-up", 100.0)])
+def test_alignment_finds_the_head_in_any_unit_and_up_axis(small, axes, scale):
+    c, ref = small
+    p = c.points.astype(np.float64)
+    if axes == "z-up":
+        p = np.stack([-p[:, 0], p[:, 2], p[:, 1]], axis=1)      # Z up, facing +Y
+    moved = p * scale + np.array([3.0, -2.0, 0.5]) * scale
+    b = bind(_mesh("moved", moved, c.faces))
+    np.testing.assert_allclose(b.similarity.apply(moved), c.points, atol=2e-4)
+    assert b.regions["lips"].tolist() == ref.regions["lips"].tolist()
+    np.testing.assert_allclose(b.pivot, (ref.pivot - [3.0, -2.0, 0.5]) * 0 + b.similarity.invert(
+        ref.similarity.apply(ref.pivot)), atol=1e-3)
+
+
+def test_landmarks_bind_a_head_turned_where_auto_alignment_does_not_look(small):
+    c, ref = small
+    head = default_head()
+    from difface_usd.characters.template import default_template
+
+    tpl = default_template()
+    near = {name: int(np.argmin(np.linalg.norm(c.points - head.points[v], axis=1)))
+            for name, v in tpl.landmarks.items()}
+    turned = c.points @ Rotation.from_euler("y", 70, degrees=True).as_matrix().T
+    b = bind(_mesh("turned", turned, c.faces), landmarks=near)
+    np.testing.assert_allclose(b.similarity.apply(turned), c.points, atol=3e-3)
+    assert b.residuals_mm["faceMedian"] < 0.5
+
+
+@pytest.mark.parametrize("landmarks,message", [
+    ({"nose_tip": 0, "chin": 1, "ear": 2}, "unknown landmark 'ear'"),
+    ({"nose_tip": 0, "chin": 1}, "at least 3 landmarks"),
+    ({"nose_tip": 0, "chin": 1, "mouth_corner_left": 10**6}, "mouth_corner_left.*not a vertex id"),
+    ({"nose_tip": 0, "chin": -1, "mouth_corner_left": 2}, "chin.*not a vertex id"),
+])
+def test_bad_landmarks_are_refused(small, landmarks, message):
+    c, _ = small
+    with pytest.raises(BindingError, match=message):
+        bind(_mesh("/Char/Geo", c.points, c.faces), landmarks=landmarks)
+
+
+def test_bad_meshes_are_refused_with_their_name():
+    c = make.remeshed(reduction=0.6, subdivide=0)
+    with pytest.raises(BindingError, match="/A: mesh is empty"):
+        _mesh("/A", np.zeros((0, 3)), np.zeros((0, 3), int))
+    nan = c.points.copy()
+    nan[7, 1] = np.nan
+    with pytest.raises(BindingError, match="/B: point 7 is not finite"):
+        _mesh("/B", nan, c.faces)
+    folded = make.remeshed(reduction=0.7, subdivide=0)      # VTK's decimation leaves a non-manifold edge here
+    with pytest.raises(BindingError, match="/C: mesh is non-manifold"):
+        _mesh("/C", folded.points, folded.faces)
+    with pytest.raises(BindingError, match="/D: faceVertexIndices reach outside"):
+        _mesh("/D", c.points, np.array([[0, 1, len(c.points)]]))
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.12)
+    with pytest.raises(BindingError, match="/E: does not look like a head"):
+        bind(_mesh("/E", sphere.vertices, sphere.faces))
+
+
+def test_to_template_round_trips_character_poses(small):
+    _, b = small
+    moved = b.transfer(_pose(jawOpen=0.5, mouthSmileLeft=0.5))
+    again = b.transfer(b.to_template(moved))
+    face = b.regions["face"]
+    assert np.linalg.norm(again[face] - moved[face], axis=1).mean() < 0.5e-3
+
+
+def test_quads_and_triangles_bind_alike():
+    c = make.remeshed(reduction=0.6, subdivide=0)
+    quads = CharacterMesh.from_polygons("q", c.points, [4, 3], [0, 1, 2, 3, 4, 5, 6])
+    np.testing.assert_array_equal(quads.triangles, [[0, 1, 2], [0, 2, 3], [4, 5, 6]])
+
+
+def test_test_characters_are_reproducible():
+    a, b = make.stylised(), make.stylised()
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.faces, b.faces)
+    assert a.up_axis == "Z" and len(a.points) != len(default_head().points)
+    r1, r2 = make.remeshed(), make.remeshed()
+    np.testing.assert_array_equal(r1.points, r2.points)
