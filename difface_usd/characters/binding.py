@@ -2,8 +2,9 @@
 
 Each character vertex is stored as a point over one triangle of the fitted template: the
 triangle, barycentric coordinates of its projection and an offset along the triangle's normal.
-Transfer rebuilds that point on the deformed fitted template, so a triangle's rotation and stretch
-carry the offset (lips that roll, a jaw that swings), and adds the change to the character's own
+Transfer moves it with the template below it and turns its offset from the template (the fit's
+shape change plus the normal offset) with the triangle's local frame, so lips that roll and a jaw
+that swings carry the character's own proportions; the change is added to the character's own
 rest point, scaled back into the character's units. A weight per vertex fades the motion to rest
 where the template does not reach (back of head, neck and body pieces, separate parts).
 """
@@ -18,7 +19,6 @@ import scipy.sparse as sp
 import trimesh
 
 from difface_usd.characters.alignment import Similarity, auto_align, landmark_align, refine
-from difface_usd.characters.deformation import GradientTransfer
 from difface_usd.characters.fit import fit_template
 from difface_usd.characters.mesh import CharacterMesh
 from difface_usd.characters.regions import derive_regions, main_component_mask
@@ -71,13 +71,6 @@ class Binding:
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
         return h.hexdigest()
 
-    def _on_fitted(self, fitted: np.ndarray) -> np.ndarray:
-        """Character points rebuilt over ``fitted`` [Vt, 3] (template space): exact at rest."""
-        out = self._corners @ fitted
-        moving = self._used[2]
-        out[moving] += self.offsets[moving, None] * self._normals(fitted[None])[0]
-        return out
-
     @functools.cached_property
     def _corners(self) -> sp.csr_matrix:
         """[Vc, Vt] barycentric weights of each character vertex's triangle corners."""
@@ -88,38 +81,25 @@ class Binding:
                              shape=(self.vertex_count, len(self.template_points)))
 
     @functools.cached_property
-    def _gradients(self) -> GradientTransfer:
-        """The template's per-triangle deformation, re-solved on the fitted template: over the whole
-        connected part (skin) the character is bound to, so no patch floats free."""
-        from difface_usd.characters.regions import component_labels
-
-        labels = component_labels(self.template_faces, len(self.template_points))
-        part = np.isin(labels[self.template_faces[:, 0]], np.unique(labels[self.template_faces[self.triangles, 0]]))
-        return GradientTransfer(self.template_points, self.fitted, self.template_faces[part])
-
-    @functools.cached_property
-    def _used(self) -> tuple[np.ndarray, np.ndarray]:
+    def _frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(corner ids [3, U] of the triangles moving vertices are bound to, each moving vertex's index
-        into them, the moving vertices): vertices at rest need no normal."""
+        into them, the moving vertices, their offsets from the template in the rest frame [M, 3])."""
         moving = np.flatnonzero(self.weights > 0)
         used, index = np.unique(self.triangles[moving], return_inverse=True)
-        return np.ascontiguousarray(self.template_faces[used].T), index, moving
-
-    def _normals(self, fitted: np.ndarray) -> np.ndarray:
-        """Unit normals [F, M, 3] of each moving vertex's triangle on ``fitted`` [F, Vt, 3]."""
-        (a, b, c), index, _ = self._used
-        pa = fitted[:, a]
-        normal = np.cross(fitted[:, b] - pa, fitted[:, c] - pa)
-        normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
-        return normal[:, index]
+        corners = np.ascontiguousarray(self.template_faces[used].T)
+        on_template = (self._corners @ self.template_points)[moving]
+        offset = self.similarity.apply(self.rest[moving]) - on_template       # fit + normal offset, template m
+        rest = _orthonormal_frames(self.template_points[None], corners)[0][index]   # [M, 3, 3]
+        return corners, index, moving, np.einsum("mji,mj->mi", rest, offset)
 
     def transfer(self, template_points: np.ndarray) -> np.ndarray:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
         points ``[..., Vc, 3]`` in its own space (float32).
 
-        The template's per-triangle deformation is first re-solved on the fitted template
-        (deformation transfer); a bound point then moves by the barycentric blend of its triangle's
-        corner motion plus its normal offset turned with the triangle: ``B d + h (n' - n)``.
+        A bound point moves with the point below it on the template (the barycentric blend of its
+        triangle's corner motion, ``B d``), and its offset from that point (the fit's shape change
+        plus the offset along the normal) turns with the triangle's local frame: ``(F' - F) F^T q``.
+        So a rotating jaw swings a longer jaw about the same hinge, and rigid motion stays rigid.
         """
         x = np.asarray(template_points, dtype=np.float64)
         if x.shape[-2:] != self.template_points.shape:
@@ -127,18 +107,18 @@ class Binding:
                                f"got {list(x.shape)}")
         lead = x.shape[:-2]
         flat = x.reshape(-1, *self.template_points.shape)
-        fitted = self.fitted.astype(np.float32)
-        rest_normals = self._normals(fitted[None])
-        moving = self._used[2]
-        offsets = self.offsets[moving].astype(np.float32)[None, :, None]
-        linear = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # invert_vector
+        corners, index, moving, local = self._frames
+        template = self.template_points.astype(np.float32)
+        rest_frames = _orthonormal_frames(template[None], corners)[0]
+        local, linear = local.astype(np.float32), (self.similarity.rotation / self.similarity.scale).astype(np.float32)
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
         vt = len(self.template_points)
         for start in range(0, len(flat), CHUNK):
-            d = self._gradients.motion(flat[start:start + CHUNK] - self.template_points).astype(np.float32)
+            d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
             moved = (self._corners @ d.transpose(1, 0, 2).reshape(vt, -1)).reshape(self.vertex_count, -1, 3)
             moved = moved.transpose(1, 0, 2).astype(np.float32)
-            moved[:, moving] += offsets * (self._normals(fitted + d) - rest_normals)
+            turn = _orthonormal_frames(template + d, corners) - rest_frames           # [C, U, 3, 3]
+            moved[:, moving] += np.einsum("cmij,mj->cmi", turn[:, index], local)
             out[start:start + CHUNK] = self.rest + self.weights[:, None] * (moved @ linear)
         return out.reshape(*lead, self.vertex_count, 3)
 
@@ -149,6 +129,17 @@ class Binding:
         moved = self.similarity.apply_vector(c - self.rest)                    # template units
         around = (moved[..., self.inverse_vertices, :] * self.inverse_weights[:, :, None]).sum(axis=-2)
         return (self.template_points + around).astype(np.float32)
+
+
+def _orthonormal_frames(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """[F, U, 3, 3] rotation frames of triangles ``corners`` [3, U] on ``points`` [F, Vt, 3]: columns
+    the first edge's direction, the in-plane perpendicular and the unit normal."""
+    a = points[:, corners[0]]
+    e1, e2 = points[:, corners[1]] - a, points[:, corners[2]] - a
+    x = e1 / np.maximum(np.linalg.norm(e1, axis=-1, keepdims=True), 1e-12)
+    z = np.cross(e1, e2)
+    z /= np.maximum(np.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
+    return np.stack([x, np.cross(z, x), z], axis=-1)
 
 
 def _cloud(mesh: CharacterMesh) -> np.ndarray:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pxr import Usd, UsdValidation
 
 from difface_usd.errors import DifaceError
+from difface_usd.stage import names
 from difface_usd.stage.edits import read_edits
 from difface_usd.stage.layers import shadowing_opinions
 from difface_usd.stage.models import face_config
@@ -67,6 +68,17 @@ def _topology(target: Target, model: str | None) -> list[Problem]:
     return []
 
 
+def _binding(stage: Usd.Stage, target: Target) -> list[Problem]:
+    """A bound mesh has any topology; its binding must belong to it."""
+    from difface_usd.stage.binding import read_binding
+
+    try:
+        read_binding(stage.GetPrimAtPath(target.face.path))
+    except DifaceError as exc:
+        return [Problem("error", *_split(str(exc)), "difface:Binding")]
+    return []
+
+
 def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem]:
     faces, heads, wrong = api_prims(stage)
     problems = [Problem("error", *_split(m), "difface:ApiPrimType") for m in wrong]
@@ -85,7 +97,8 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
         except DifaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Target"))
             continue
-        problems += _topology(target, model)
+        problems += _binding(stage, target) if face is not None and face.HasAPI(names.BINDING_API) \
+            else _topology(target, model)
         try:
             read_edits([p for p in (face, head) if p is not None], target.shot,
                        len(target.face.rest) if target.face else None, set())

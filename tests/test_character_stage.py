@@ -1,0 +1,177 @@
+"""Bound characters on real stages: `difface bind`, the overlay layer, and `difface process` on them
+with the shipped model (DDIM, 3 steps, short audio: a few seconds)."""
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+from pxr import Sdf, Usd, UsdGeom
+
+from difface_cli.main import cli
+from difface_usd.errors import BindingError, TopologyError
+from difface_usd.pipeline import process_stage
+from difface_usd.stage.binding import read_binding
+from difface_usd.stage.character_asset import MESH, write_character_asset
+from difface_usd.stage.shot import write_shot
+from helpers_usd import digest_files, write_wav
+
+SMALL = Path(__file__).parent / "data" / "characters" / "remeshed_small.usda"
+GEO = "/Shot/Head/Geo"
+FAST = dict(steps=3, sampler="ddim")
+
+
+@pytest.fixture(scope="module")
+def bound(tmp_path_factory):
+    """The shipped small character bound once by the CLI: (folder, asset, overlay, CLI summary)."""
+    folder = tmp_path_factory.mktemp("bound")
+    asset = folder / "char.usda"
+    shutil.copy(SMALL, asset)
+    before = digest_files(folder)
+    run = CliRunner().invoke(cli, ["bind", str(asset), "--prim", MESH, "--json"])
+    assert run.exit_code == 0, run.output
+    overlay = folder / "char.binding.usda"
+    assert digest_files(folder) == {**before, overlay.name: digest_files(folder)[overlay.name]}  # asset untouched
+    return folder, asset, overlay, json.loads(run.output)
+
+
+def _shot(folder: Path, head_asset: Path, name="shot.usda", tcps=24.0) -> Path:
+    wav = write_wav(folder / "line.wav", seconds=1.0) if not (folder / "line.wav").exists() else folder / "line.wav"
+    return write_shot(folder / name, head_asset, audio=str(wav), tcps=tcps, duration=1.0)
+
+
+def _points(shot: Path, prim=GEO):
+    stage = Usd.Stage.Open(str(shot))
+    attr = stage.GetPrimAtPath(prim).GetAttribute("points")
+    return np.array(attr.GetTimeSamples()), np.stack([np.asarray(attr.Get(t)) for t in attr.GetTimeSamples()])
+
+
+def test_bind_overlay_holds_a_binding_that_reads_back(bound):
+    folder, asset, overlay, summary = bound
+    layer = Sdf.Layer.FindOrOpen(str(overlay))
+    assert list(layer.subLayerPaths) == ["./char.usda"] and layer.defaultPrim == "Character"
+    stage = Usd.Stage.Open(str(overlay))
+    prim = stage.GetPrimAtPath(MESH)
+    assert prim.HasAPI("DiffaceBindingAPI")
+    binding = read_binding(prim)
+    assert binding.vertex_count == summary["vertexCount"] == 1740
+    assert summary["residualsMm"]["faceMedian"] < 0.5 and summary["regions"]["lip_upper_mid"] == 3
+    rest = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get())
+    np.testing.assert_array_equal(binding.transfer(binding.template_points), rest)
+    assert read_binding(Usd.Stage.Open(str(asset)).GetPrimAtPath(MESH)) is None      # the asset has none
+
+
+def test_process_animates_the_bound_character_in_its_own_points(bound, tmp_path):
+    folder, _, overlay, _ = bound
+    shot = _shot(tmp_path, overlay)
+    summary = process_stage(shot, attach=True, **FAST)
+    assert summary.prims == [GEO, "/Shot/Head"]
+    times, frames = _points(shot)
+    assert frames.shape == (24, 1740, 3) and np.isfinite(frames).all()
+    stage = Usd.Stage.Open(str(shot))
+    mesh = stage.GetPrimAtPath(GEO)
+    assert mesh.GetAttribute("points").GetPropertyStack(times[0])[0].layer.realPath == summary.output
+    assert len(mesh.GetAttribute("extent").GetTimeSamples()) == 24
+    rest = np.asarray(mesh.GetAttribute("points").Get(Usd.TimeCode.Default()))
+    moved = np.linalg.norm(frames - rest, axis=-1).max(axis=0)
+    binding = read_binding(mesh)
+    assert moved[binding.regions["lips"]].max() > 1e-3                    # the mouth moves ...
+    off = np.setdiff1d(np.arange(1740), binding.regions["face"])
+    assert moved[off].max() < 1e-3                                         # ... the back of the head does not
+    head = stage.GetPrimAtPath("/Shot/Head")
+    pivot = np.asarray(head.GetAttribute("xformOp:translate:diffacePivot").Get())
+    np.testing.assert_allclose(pivot, binding.pivot, atol=1e-6)            # derived: the asset authors none
+    assert not process_stage(shot, attach=True, **FAST).written           # a rerun is a no-op
+
+
+def test_keyframe_on_the_bound_character_is_met_exactly(bound, tmp_path):
+    _, _, overlay, _ = bound
+    shot = _shot(tmp_path, overlay, tcps=24.0)
+    process_stage(shot, attach=True, **FAST)
+    _, base = _points(shot)
+    stage = Usd.Stage.Open(str(shot))
+    binding = read_binding(stage.GetPrimAtPath(GEO))
+    key = base[10].copy()
+    key[binding.regions["jaw"], 1] -= 0.01                                  # drop the jaw 1 cm at frame 11
+    layer = Sdf.Layer.CreateNew(str(tmp_path / "fix.usda"))
+    layer.timeCodesPerSecond = layer.framesPerSecond = 24
+    face = Sdf.CreatePrimInLayer(layer, GEO)
+    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceEditAPI:fix"]))
+    keys = Sdf.AttributeSpec(face, "difface:edit:fix:points", Sdf.ValueTypeNames.Point3fArray)
+    layer.SetTimeSample(keys.path, 11.0, key.astype(np.float32))
+    ranges = Sdf.AttributeSpec(face, "difface:edit:fix:ranges", Sdf.ValueTypeNames.Float2Array, Sdf.VariabilityUniform)
+    ranges.default = [(6, 16)]
+    layer.Save()
+    root = Sdf.Layer.FindOrOpen(str(shot))
+    root.subLayerPaths.insert(0, "./fix.usda")
+    root.Save()
+    process_stage(shot, attach=True, **FAST)
+    times, edited = _points(shot)
+    np.testing.assert_array_equal(edited[10], key.astype(np.float32))      # met exactly on the character
+    outside = (times < 6) | (times > 16)
+    np.testing.assert_array_equal(edited[outside], base[outside])          # the rest bit-identical
+    step = np.linalg.norm(np.diff(edited[5:18], axis=0), axis=-1).max()
+    assert step < 0.006                                                     # eased in and out, no pop
+
+
+def _rest(shot: Path) -> np.ndarray:
+    stage = Usd.Stage.Open(str(shot))
+    return np.asarray(stage.GetPrimAtPath(GEO).GetAttribute("points").Get(Usd.TimeCode.Default()))
+
+
+def _override_points(shot: Path, points: np.ndarray) -> None:
+    layer = Sdf.Layer.FindOrOpen(str(shot))
+    spec = Sdf.CreatePrimInLayer(layer, GEO)
+    attr = Sdf.AttributeSpec(spec, "points", Sdf.ValueTypeNames.Point3fArray)
+    attr.default = points.astype(np.float32)
+    layer.Save()
+
+
+@pytest.mark.parametrize("change,message", [
+    (lambda p: np.concatenate([p, p[:1]]), "made for a mesh of 1740 points, this mesh has 1741"),
+    (lambda p: p + np.float32(0.001), "made for another mesh"),
+])
+def test_a_binding_made_for_another_mesh_is_refused(bound, tmp_path, change, message):
+    _, _, overlay, _ = bound
+    shot = _shot(tmp_path, overlay)
+    _override_points(shot, change(_rest(shot)))
+    before = digest_files(tmp_path)
+    with pytest.raises(BindingError, match=f"{GEO}: its binding was {message}"):
+        process_stage(shot, attach=True, **FAST)
+    assert digest_files(tmp_path) == before
+
+
+def test_an_unbound_character_is_still_refused(bound, tmp_path):
+    _, asset, _, _ = bound
+    shot = _shot(tmp_path, asset)
+    with pytest.raises(TopologyError, match=f"{GEO}: mesh has 1740 points"):
+        process_stage(shot, **FAST)
+
+
+def test_bind_refuses_what_is_not_a_head_with_one_line_and_writes_nothing(tmp_path):
+    from difface_usd.characters.make import Character
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.12)
+    asset = write_character_asset(tmp_path / "ball.usda", Character("ball", sphere.vertices.astype(np.float32),
+                                                                    sphere.faces.astype(np.int32), "Y", 1.0))
+    before = digest_files(tmp_path)
+    run = subprocess.run([sys.executable, "-m", "difface_cli.main", "bind", str(asset), "--prim", MESH],
+                         capture_output=True, text=True)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines()[-1].startswith(f"difface: error: {MESH}: does not look like a head")
+    assert digest_files(tmp_path) == before
+
+
+def test_validate_checks_the_binding_not_the_vertex_count(bound, tmp_path):
+    from difface_usd.stage.validate import difface_problems
+
+    _, _, overlay, _ = bound
+    shot = _shot(tmp_path, overlay)
+    assert not [p for p in difface_problems(Usd.Stage.Open(str(shot))) if p.severity == "error"]
+    _override_points(shot, _rest(shot) + np.float32(0.001))
+    errors = [p for p in difface_problems(Usd.Stage.Open(str(shot))) if p.severity == "error"]
+    assert [p.check for p in errors] == ["difface:Binding"]
