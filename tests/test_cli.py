@@ -137,6 +137,11 @@ def test_demo_on_the_default_head(tmp_path):
     assert report["process"]["samples"] == 3 and report["preview"] is None
     stage = Usd.Stage.Open(report["shot"])
     assert stage.GetPrimAtPath("/Shot/Head").GetVariantSet("diffaceSample").GetVariantNames() == ["sample0", "sample1", "sample2"]
+    character = report["character"]                       # the second, bound character talks too
+    assert character["process"]["prims"] == ["/Shot/Head/Geo", "/Shot/Head"] and character["preview"] is None
+    character_stage = Usd.Stage.Open(character["shot"])
+    points = character_stage.GetPrimAtPath("/Shot/Head/Geo").GetAttribute("points")
+    assert len(points.GetTimeSamples()) > 100 and len(points.Get(points.GetTimeSamples()[0])) == character["points"]
 
 
 def test_validate_and_env_stay_light(tmp_path):

@@ -33,6 +33,24 @@ def _render(shot: Path, out: Path, quiet: bool) -> dict | None:
             "seconds": round(report.seconds, 3), "folder": str(out)}
 
 
+def _character(out: Path, audio: Path, model, force: bool, quiet: bool, render: bool) -> dict:
+    """A second character talking: the stylised test head (other topology, Z-up, 10x) bound to the
+    model with `difface bind`, processed with one take through its binding."""
+    from difface_usd.characters.make import stylised
+    from difface_usd.stage.binding import bind_prim
+    from difface_usd.stage.character_asset import MESH, write_character_asset
+
+    asset = write_character_asset(out / "character.usda", stylised())
+    binding, overlay = bind_prim(asset, MESH)
+    with step_progress(not quiet) as progress:
+        summary = synth_shot(str(audio), str(out / "character_shot.usda"), head_asset=str(overlay), model=model,
+                             samples=1, force=force, progress=progress)
+    preview = _render(out / "character_shot.usda", out / "character_preview", quiet) if render else None
+    return {"asset": str(asset), "binding": str(overlay), "shot": str(out / "character_shot.usda"),
+            "points": binding.vertex_count, "residualsMm": binding.residuals_mm, "process": summary.as_dict(),
+            "preview": preview}
+
+
 @click.command(name="demo")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False), help="Folder to create.")
 @click.option("--model", type=click.Path(exists=True), help="Model folder or .safetensors (default: shipped).")
@@ -53,8 +71,10 @@ def command(out_dir, model, no_render, force, as_json):
         summary = synth_shot(str(audio), str(out / "shot.usda"), model=model, samples=DEMO_SAMPLES, force=force,
                              progress=progress)
     preview = None if no_render else _render(out / "shot.usda", out / "preview", as_json)
+    character = _character(out, audio, model, force, as_json, render=not no_render)
     report = {"shot": str(out / "shot.usda"), "headAsset": str(out / "shot.head.usda"), "audio": str(audio),
-              "process": summary.as_dict(), "preview": preview, "seconds": round(time.perf_counter() - started, 3)}
+              "process": summary.as_dict(), "preview": preview, "character": character,
+              "seconds": round(time.perf_counter() - started, 3)}
     if as_json:
         click.echo(json.dumps(report, indent=2, sort_keys=True))
         return
@@ -68,3 +88,7 @@ def command(out_dir, model, no_render, force, as_json):
             click.echo(f"movie:         {movie}")
     elif not no_render:
         click.echo("preview:       hydra_preview is not installed; skipped")
+    click.echo(f"character:     {character['shot']}  (a stylised head of another topology, bound by "
+               f"`difface bind`: {character['binding']})")
+    for movie in (character["preview"] or {}).get("movies", []):
+        click.echo(f"movie:         {movie}")

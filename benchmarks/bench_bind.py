@@ -1,0 +1,50 @@
+"""How long `difface bind` takes on 10k- and 100k-vertex characters (the remeshed default head at
+two resolutions), split into alignment, fit and binding, plus the per-frame transfer cost.
+
+    .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+# remeshed(reduction, subdivide) giving about this many vertices
+SIZES = {"10k": (0.4, 1), "100k": (0.6, 3)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--sizes", default="10k,100k")
+    args = parser.parse_args()
+    from difface_usd.assets import default_head
+    from difface_usd.characters import CharacterMesh, bind, make
+
+    report = {}
+    for size in args.sizes.split(","):
+        reduction, subdivide = SIZES[size]
+        character = make.remeshed(reduction=reduction, subdivide=subdivide)
+        mesh = CharacterMesh.from_polygons(character.name, character.points, np.full(len(character.faces), 3),
+                                           character.faces.ravel())
+        started = time.perf_counter()
+        binding = bind(mesh)
+        seconds = time.perf_counter() - started
+        frames = np.broadcast_to(default_head().points, (30, *default_head().points.shape))
+        binding.transfer(frames[:1])
+        started = time.perf_counter()
+        binding.transfer(frames)
+        report[size] = {"vertices": mesh.n_vertices, "triangles": len(mesh.triangles),
+                        "bindSeconds": round(seconds, 2),
+                        "transferMsPerFrame": round((time.perf_counter() - started) / len(frames) * 1000, 2),
+                        "faceMedianMm": binding.residuals_mm["faceMedian"]}
+    print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
