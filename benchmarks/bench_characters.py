@@ -47,7 +47,7 @@ def open_vowel_rate(vertices, upper, lower, phonemes, fps, tolerance_s=0.06) -> 
 
 
 def triangle_health(rest: np.ndarray, frames: np.ndarray, triangles: np.ndarray, moving: np.ndarray) -> dict:
-    """Flipped triangles and the largest edge stretch / squash over frames (triangles that move)."""
+    """Flipped triangles and the largest edge stretch / squash over frames (triangles with a moving corner)."""
     tri = triangles[moving[triangles].any(axis=1)]
 
     def normals_edges(p):
@@ -109,9 +109,12 @@ def compare(shots: dict, phonemes, args) -> dict:
     head = default_head()
     ref = shots["default"]["frames"]
     up, low = head.regions["lip_upper_mid"], head.regions["lip_lower_mid"]
+    skin = np.zeros(len(head.points), bool)
+    skin[head.regions["skin"]] = True
     report = {"default": {"closure": bilabial_closure_rate(ref, up, low, phonemes, TCPS),
                           "openVowels": open_vowel_rate(ref, up, low, phonemes, TCPS),
-                          "processSeconds": round(shots["default"]["seconds"], 3)}}
+                          "processSeconds": round(shots["default"]["seconds"], 3),
+                          **triangle_health(head.points, ref, head.faces[skin[head.faces].all(axis=1)], skin)}}
     for kind in ("remeshed", "stylised"):
         s, b = shots[kind], shots[kind]["binding"]
         frames, r = s["frames"], b.regions
@@ -124,7 +127,7 @@ def compare(shots: dict, phonemes, args) -> dict:
         started = time.perf_counter()
         b.transfer(synth)
         entry["transferSeconds"] = round(time.perf_counter() - started, 3)
-        entry["transferShareOfProcess"] = round(entry["transferSeconds"] / s["seconds"], 4)
+        entry["transferOverhead"] = round(entry["transferSeconds"] / (s["seconds"] - entry["transferSeconds"]), 4)
         if kind == "remeshed":
             mine = lip_aperture(frames, r["lip_upper_mid"], r["lip_lower_mid"])
             theirs = lip_aperture(ref, up, low)

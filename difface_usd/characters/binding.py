@@ -81,16 +81,20 @@ class Binding:
                              shape=(self.vertex_count, len(self.template_points)))
 
     @functools.cached_property
-    def _frames(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(corner ids [3, U] of the triangles moving vertices are bound to, each moving vertex's index
-        into them, the moving vertices, their offsets from the template in the rest frame [M, 3])."""
+    def _operator(self) -> tuple[np.ndarray, sp.csr_matrix]:
+        """(corner ids [3, U] of the triangles moving vertices are bound to, the sparse map
+        ``[B | S]`` [Vc, Vt + 3U]): ``B`` blends corner motion, ``S`` holds each moving vertex's offset
+        from the template in its triangle's rest frame, so ``S @ (F' - F)`` turns the offsets."""
         moving = np.flatnonzero(self.weights > 0)
         used, index = np.unique(self.triangles[moving], return_inverse=True)
         corners = np.ascontiguousarray(self.template_faces[used].T)
         on_template = (self._corners @ self.template_points)[moving]
         offset = self.similarity.apply(self.rest[moving]) - on_template       # fit + normal offset, template m
         rest = _orthonormal_frames(self.template_points[None], corners)[0][index]   # [M, 3, 3]
-        return corners, index, moving, np.einsum("mji,mj->mi", rest, offset)
+        local = np.einsum("mji,mj->mi", rest, offset)                          # offset in rest frame coords
+        turn = sp.csr_matrix((local.ravel(), (np.repeat(moving, 3), (3 * index[:, None] + np.arange(3)).ravel())),
+                             shape=(self.vertex_count, 3 * len(used)))
+        return corners, sp.hstack([self._corners, turn]).tocsr().astype(np.float32)
 
     def transfer(self, template_points: np.ndarray) -> np.ndarray:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
@@ -100,6 +104,7 @@ class Binding:
         triangle's corner motion, ``B d``), and its offset from that point (the fit's shape change
         plus the offset along the normal) turns with the triangle's local frame: ``(F' - F) F^T q``.
         So a rotating jaw swings a longer jaw about the same hinge, and rigid motion stays rigid.
+        Both are one sparse product per chunk of frames, in the character's units.
         """
         x = np.asarray(template_points, dtype=np.float64)
         if x.shape[-2:] != self.template_points.shape:
@@ -107,19 +112,21 @@ class Binding:
                                f"got {list(x.shape)}")
         lead = x.shape[:-2]
         flat = x.reshape(-1, *self.template_points.shape)
-        corners, index, moving, local = self._frames
+        corners, operator = self._operator
         template = self.template_points.astype(np.float32)
         rest_frames = _orthonormal_frames(template[None], corners)[0]
-        local, linear = local.astype(np.float32), (self.similarity.rotation / self.similarity.scale).astype(np.float32)
+        to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
-        vt = len(self.template_points)
+        vt, n_used, rest = len(template), corners.shape[1], self.rest.astype(np.float32)
+        weights = self.weights.astype(np.float32)[:, None]
         for start in range(0, len(flat), CHUNK):
             d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
-            moved = (self._corners @ d.transpose(1, 0, 2).reshape(vt, -1)).reshape(self.vertex_count, -1, 3)
-            moved = moved.transpose(1, 0, 2).astype(np.float32)
-            turn = _orthonormal_frames(template + d, corners) - rest_frames           # [C, U, 3, 3]
-            moved[:, moving] += np.einsum("cmij,mj->cmi", turn[:, index], local)
-            out[start:start + CHUNK] = self.rest + self.weights[:, None] * (moved @ linear)
+            c = len(d)
+            turn = to_character.T @ (_orthonormal_frames(template + d, corners) - rest_frames)   # [C, U, 3, 3]
+            rhs = np.concatenate([(d @ to_character).transpose(1, 0, 2).reshape(vt, 3 * c),
+                                  turn.transpose(1, 3, 0, 2).reshape(3 * n_used, 3 * c)])
+            moved = (operator @ rhs).reshape(self.vertex_count, c, 3).transpose(1, 0, 2)
+            out[start:start + c] = rest + weights * moved
         return out.reshape(*lead, self.vertex_count, 3)
 
     def to_template(self, character_points: np.ndarray) -> np.ndarray:
