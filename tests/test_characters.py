@@ -146,3 +146,15 @@ def test_test_characters_are_reproducible():
     assert a.up_axis == "Z" and len(a.points) != len(default_head().points)
     r1, r2 = make.remeshed(), make.remeshed()
     np.testing.assert_array_equal(r1.points, r2.points)
+
+
+def test_characters_import_neither_pxr_nor_torch():
+    import subprocess
+    import sys
+
+    code = ("import difface_usd.characters, difface_usd.characters.make, sys; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('pxr', 'torch')))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    assert out.strip() == "[]"
+    code = "import difface_usd.stage.binding, difface_usd.bound, sys; print('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.strip() == "False"

@@ -81,20 +81,23 @@ class Binding:
                              shape=(self.vertex_count, len(self.template_points)))
 
     @functools.cached_property
-    def _operator(self) -> tuple[np.ndarray, sp.csr_matrix]:
-        """(corner ids [3, U] of the triangles moving vertices are bound to, the sparse map
-        ``[B | S]`` [Vc, Vt + 3U]): ``B`` blends corner motion, ``S`` holds each moving vertex's offset
-        from the template in its triangle's rest frame, so ``S @ (F' - F)`` turns the offsets."""
+    def _operator(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """(``A`` [Vt, Ft] averaging triangles onto their corners, the sparse map ``[B | S]``
+        [Vc, 4 Vt]): ``B`` blends corner motion; ``S`` blends the corners' frame turns ``dR`` applied
+        to each moving vertex's offset ``q`` from the template (``sum_k b_k dR_k q``)."""
+        faces, n = self.template_faces, len(self.template_points)
+        incident = sp.csr_matrix((np.ones(faces.size), (faces.ravel(), np.repeat(np.arange(len(faces)), 3))),
+                                 shape=(n, len(faces)))
+        average = sp.diags(1.0 / np.maximum(np.asarray(incident.sum(axis=1)).ravel(), 1.0)) @ incident
         moving = np.flatnonzero(self.weights > 0)
-        used, index = np.unique(self.triangles[moving], return_inverse=True)
-        corners = np.ascontiguousarray(self.template_faces[used].T)
-        on_template = (self._corners @ self.template_points)[moving]
-        offset = self.similarity.apply(self.rest[moving]) - on_template       # fit + normal offset, template m
-        rest = _orthonormal_frames(self.template_points[None], corners)[0][index]   # [M, 3, 3]
-        local = np.einsum("mji,mj->mi", rest, offset)                          # offset in rest frame coords
-        turn = sp.csr_matrix((local.ravel(), (np.repeat(moving, 3), (3 * index[:, None] + np.arange(3)).ravel())),
-                             shape=(self.vertex_count, 3 * len(used)))
-        return corners, sp.hstack([self._corners, turn]).tocsr().astype(np.float32)
+        q = self.similarity.apply(self.rest[moving]) - (self._corners @ self.template_points)[moving]
+        u, v = self.barycentrics[moving, 0], self.barycentrics[moving, 1]
+        beta = np.stack([1 - u - v, u, v], axis=1)                              # [M, 3 corners]
+        corner = faces[self.triangles[moving]]                                  # [M, 3]
+        values = beta[:, :, None] * q[:, None, :]                               # [M, corner k, j]
+        cols = 3 * corner[:, :, None] + np.arange(3)
+        turn = sp.csr_matrix((values.ravel(), (np.repeat(moving, 9), cols.ravel())), shape=(self.vertex_count, 3 * n))
+        return average.tocsr().astype(np.float32), sp.hstack([self._corners, turn]).tocsr().astype(np.float32)
 
     def transfer(self, template_points: np.ndarray) -> np.ndarray:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
@@ -102,9 +105,10 @@ class Binding:
 
         A bound point moves with the point below it on the template (the barycentric blend of its
         triangle's corner motion, ``B d``), and its offset from that point (the fit's shape change
-        plus the offset along the normal) turns with the triangle's local frame: ``(F' - F) F^T q``.
-        So a rotating jaw swings a longer jaw about the same hinge, and rigid motion stays rigid.
-        Both are one sparse product per chunk of frames, in the character's units.
+        plus the offset along the normal) turns with the template's local frames: each corner's turn
+        ``dR`` is the mean over its triangles of ``F' F^T - I`` (orthonormal triangle frames), blended
+        like the motion, so neighbouring vertices turn alike. A rotating jaw swings a longer jaw
+        about the same hinge, and rigid motion stays rigid. One sparse product per chunk of frames.
         """
         x = np.asarray(template_points, dtype=np.float64)
         if x.shape[-2:] != self.template_points.shape:
@@ -112,19 +116,23 @@ class Binding:
                                f"got {list(x.shape)}")
         lead = x.shape[:-2]
         flat = x.reshape(-1, *self.template_points.shape)
-        corners, operator = self._operator
+        average, operator = self._operator
         template = self.template_points.astype(np.float32)
-        rest_frames = _orthonormal_frames(template[None], corners)[0]
+        corners = np.ascontiguousarray(self.template_faces.T)
+        rest_frames = _orthonormal_frames(template[None], corners)[0]          # [Ft, 3, 3]
         to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
-        vt, n_used, rest = len(template), corners.shape[1], self.rest.astype(np.float32)
+        vt, nf, rest = len(template), len(rest_frames), self.rest.astype(np.float32)
         weights = self.weights.astype(np.float32)[:, None]
         for start in range(0, len(flat), CHUNK):
             d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
             c = len(d)
-            turn = to_character.T @ (_orthonormal_frames(template + d, corners) - rest_frames)   # [C, U, 3, 3]
+            change = _orthonormal_frames(template + d, corners) - rest_frames    # [C, Ft, 3, 3]
+            turn = np.einsum("ctik,tjk->tcij", change, rest_frames, optimize=True)   # F' F^T - I
+            turn = (average @ turn.reshape(nf, 9 * c)).reshape(vt, c, 3, 3)
+            turn = np.einsum("io,vcij->vjco", to_character, turn, optimize=True)  # [Vt, j, C, out]
             rhs = np.concatenate([(d @ to_character).transpose(1, 0, 2).reshape(vt, 3 * c),
-                                  turn.transpose(1, 3, 0, 2).reshape(3 * n_used, 3 * c)])
+                                  turn.reshape(3 * vt, 3 * c)])
             moved = (operator @ rhs).reshape(self.vertex_count, c, 3).transpose(1, 0, 2)
             out[start:start + c] = rest + weights * moved
         return out.reshape(*lead, self.vertex_count, 3)
@@ -138,15 +146,24 @@ class Binding:
         return (self.template_points + around).astype(np.float32)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` over the last axis, written out (several times faster on large batches)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.sqrt(np.einsum("...i,...i->...", v, v)), 1e-12)[..., None]
+
+
 def _orthonormal_frames(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """[F, U, 3, 3] rotation frames of triangles ``corners`` [3, U] on ``points`` [F, Vt, 3]: columns
+    """[F, T, 3, 3] rotation frames of triangles ``corners`` [3, T] on ``points`` [F, Vt, 3]: columns
     the first edge's direction, the in-plane perpendicular and the unit normal."""
     a = points[:, corners[0]]
     e1, e2 = points[:, corners[1]] - a, points[:, corners[2]] - a
-    x = e1 / np.maximum(np.linalg.norm(e1, axis=-1, keepdims=True), 1e-12)
-    z = np.cross(e1, e2)
-    z /= np.maximum(np.linalg.norm(z, axis=-1, keepdims=True), 1e-12)
-    return np.stack([x, np.cross(z, x), z], axis=-1)
+    x, z = _unit(e1), _unit(_cross(e1, e2))
+    return np.stack([x, _cross(z, x), z], axis=-1)
 
 
 def _cloud(mesh: CharacterMesh) -> np.ndarray:
