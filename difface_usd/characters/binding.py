@@ -30,6 +30,7 @@ FAILED_FIT = 0.003          # m: median distance of the fitted face region beyon
 FULL_WEIGHT, NO_WEIGHT = 0.004, 0.015   # m from the fitted template: full motion up to here, none beyond
 OUTSIDE_FULL, OUTSIDE_NONE = 0.25, 1.0  # barycentric overshoot: full motion up to here, none beyond
 MAX_CLOUD = 60_000          # character points used for the rigid alignment
+TURN_MIN = 5e-5             # m (template): offsets shorter than this are not turned (see Binding._operator)
 CHUNK = 16                  # frames transferred at once (bounds memory for 100k-vertex characters)
 NEAR_TRIANGLES = 24         # candidates when the closest triangle faces the other way
 REPORT_REGIONS = ("face", "lips", "jaw", "eyelids")
@@ -81,23 +82,32 @@ class Binding:
                              shape=(self.vertex_count, len(self.template_points)))
 
     @functools.cached_property
-    def _operator(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """(``A`` [Vt, Ft] averaging triangles onto their corners, the sparse map ``[B | S]``
-        [Vc, 4 Vt]): ``B`` blends corner motion; ``S`` blends the corners' frame turns ``dR`` applied
-        to each moving vertex's offset ``q`` from the template (``sum_k b_k dR_k q``)."""
+    def _operator(self) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix]:
+        """(corner ids [3, T] of the template triangles whose frames are needed, ``A`` averaging
+        them onto the corners that turn, the sparse map ``[B | S]``): ``B`` blends corner motion;
+        ``S`` blends the corners' frame turns ``dR`` applied to each vertex's offset ``q`` from the
+        template (``sum_k b_k dR_k q``). Offsets under TURN_MIN are left out: turning them moves a
+        point by less than ``|dR| TURN_MIN`` (under 0.02 mm for a 20 degree turn)."""
         faces, n = self.template_faces, len(self.template_points)
-        incident = sp.csr_matrix((np.ones(faces.size), (faces.ravel(), np.repeat(np.arange(len(faces)), 3))),
-                                 shape=(n, len(faces)))
-        average = sp.diags(1.0 / np.maximum(np.asarray(incident.sum(axis=1)).ravel(), 1.0)) @ incident
         moving = np.flatnonzero(self.weights > 0)
         q = self.similarity.apply(self.rest[moving]) - (self._corners @ self.template_points)[moving]
-        u, v = self.barycentrics[moving, 0], self.barycentrics[moving, 1]
-        beta = np.stack([1 - u - v, u, v], axis=1)                              # [M, 3 corners]
+        big = np.linalg.norm(q, axis=1) > TURN_MIN
+        moving, q = moving[big], q[big]
         corner = faces[self.triangles[moving]]                                  # [M, 3]
-        values = beta[:, :, None] * q[:, None, :]                               # [M, corner k, j]
-        cols = 3 * corner[:, :, None] + np.arange(3)
-        turn = sp.csr_matrix((values.ravel(), (np.repeat(moving, 9), cols.ravel())), shape=(self.vertex_count, 3 * n))
-        return average.tocsr().astype(np.float32), sp.hstack([self._corners, turn]).tocsr().astype(np.float32)
+        turning = np.unique(corner)                                             # corners whose turn is read
+        needed = np.flatnonzero(np.isin(faces, turning).any(axis=1))            # triangles around them
+        rows = np.searchsorted(turning, faces[needed].ravel())
+        inside = np.isin(faces[needed].ravel(), turning)
+        incident = sp.csr_matrix((np.ones(int(inside.sum())), (rows[inside], np.repeat(np.arange(len(needed)), 3)[inside])),
+                                 shape=(len(turning), len(needed)))
+        average = sp.diags(1.0 / np.maximum(np.asarray(incident.sum(axis=1)).ravel(), 1.0)) @ incident
+        u, v = self.barycentrics[moving, 0], self.barycentrics[moving, 1]
+        values = np.stack([1 - u - v, u, v], axis=1)[:, :, None] * q[:, None, :]   # [M, corner k, j]
+        cols = 3 * np.searchsorted(turning, corner)[:, :, None] + np.arange(3)
+        turn = sp.csr_matrix((values.ravel(), (np.repeat(moving, 9), cols.ravel())),
+                             shape=(self.vertex_count, 3 * len(turning)))
+        return (np.ascontiguousarray(faces[needed].T), average.tocsr().astype(np.float32),
+                sp.hstack([self._corners, turn]).tocsr().astype(np.float32))
 
     def transfer(self, template_points: np.ndarray) -> np.ndarray:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
@@ -116,23 +126,22 @@ class Binding:
                                f"got {list(x.shape)}")
         lead = x.shape[:-2]
         flat = x.reshape(-1, *self.template_points.shape)
-        average, operator = self._operator
+        corners, average, operator = self._operator
         template = self.template_points.astype(np.float32)
-        corners = np.ascontiguousarray(self.template_faces.T)
-        rest_frames = _orthonormal_frames(template[None], corners)[0]          # [Ft, 3, 3]
+        rest_frames = _orthonormal_frames(template[None], corners)[0]          # [T, 3, 3]
         to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
-        vt, nf, rest = len(template), len(rest_frames), self.rest.astype(np.float32)
+        vt, nf, nt, rest = len(template), len(rest_frames), average.shape[0], self.rest.astype(np.float32)
         weights = self.weights.astype(np.float32)[:, None]
         for start in range(0, len(flat), CHUNK):
             d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
             c = len(d)
-            change = _orthonormal_frames(template + d, corners) - rest_frames    # [C, Ft, 3, 3]
-            turn = np.einsum("ctik,tjk->tcij", change, rest_frames, optimize=True)   # F' F^T - I
-            turn = (average @ turn.reshape(nf, 9 * c)).reshape(vt, c, 3, 3)
-            turn = np.einsum("io,vcij->vjco", to_character, turn, optimize=True)  # [Vt, j, C, out]
+            change = _orthonormal_frames(template + d, corners) - rest_frames    # [C, T, 3, 3]
+            turn = sum(change[:, :, :, k, None] * rest_frames[None, :, None, :, k] for k in range(3))  # F'F^T - I
+            turn = (average @ turn.transpose(1, 0, 2, 3).reshape(nf, 9 * c)).reshape(nt, c, 3, 3)
+            turn = (turn.transpose(0, 3, 1, 2).reshape(-1, 3) @ to_character).reshape(nt, 3, c, 3)  # [., j, C, out]
             rhs = np.concatenate([(d @ to_character).transpose(1, 0, 2).reshape(vt, 3 * c),
-                                  turn.reshape(3 * vt, 3 * c)])
+                                  turn.reshape(3 * nt, 3 * c)])
             moved = (operator @ rhs).reshape(self.vertex_count, c, 3).transpose(1, 0, 2)
             out[start:start + c] = rest + weights * moved
         return out.reshape(*lead, self.vertex_count, 3)
