@@ -31,7 +31,7 @@ FULL_WEIGHT, NO_WEIGHT = 0.004, 0.015   # m from the fitted template: full motio
 OUTSIDE_FULL, OUTSIDE_NONE = 0.25, 1.0  # barycentric overshoot: full motion up to here, none beyond
 MAX_CLOUD = 60_000          # character points used for the rigid alignment
 TURN_MIN = 5e-5             # m (template): offsets shorter than this are not turned (see Binding._operator)
-CHUNK = 16                  # frames transferred at once (bounds memory for 100k-vertex characters)
+CHUNK_POINTS = 2_000_000    # character points transferred at once (frames x vertices: bounds memory)
 NEAR_TRIANGLES = 24         # candidates when the closest triangle faces the other way
 REPORT_REGIONS = ("face", "lips", "jaw", "eyelids")
 
@@ -128,22 +128,22 @@ class Binding:
         flat = x.reshape(-1, *self.template_points.shape)
         corners, average, operator = self._operator
         template = self.template_points.astype(np.float32)
-        rest_frames = _orthonormal_frames(template[None], corners)[0]          # [T, 3, 3]
+        rest_frames = _orthonormal_frames(template[:, None], corners)[:, 0]    # [T, 3, 3]
         to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
-        vt, nf, nt, rest = len(template), len(rest_frames), average.shape[0], self.rest.astype(np.float32)
-        weights = self.weights.astype(np.float32)[:, None]
-        for start in range(0, len(flat), CHUNK):
-            d = (flat[start:start + CHUNK] - self.template_points).astype(np.float32)   # [C, Vt, 3]
-            c = len(d)
-            change = _orthonormal_frames(template + d, corners) - rest_frames    # [C, T, 3, 3]
-            turn = sum(change[:, :, :, k, None] * rest_frames[None, :, None, :, k] for k in range(3))  # F'F^T - I
-            turn = (average @ turn.transpose(1, 0, 2, 3).reshape(nf, 9 * c)).reshape(nt, c, 3, 3)
-            turn = (turn.transpose(0, 3, 1, 2).reshape(-1, 3) @ to_character).reshape(nt, 3, c, 3)  # [., j, C, out]
-            rhs = np.concatenate([(d @ to_character).transpose(1, 0, 2).reshape(vt, 3 * c),
-                                  turn.reshape(3 * nt, 3 * c)])
-            moved = (operator @ rhs).reshape(self.vertex_count, c, 3).transpose(1, 0, 2)
-            out[start:start + c] = rest + weights * moved
+        vt, nf, nt = len(template), len(rest_frames), average.shape[0]
+        rest, weights = self.rest.astype(np.float32)[:, None], self.weights.astype(np.float32)[:, None, None]
+        chunk = max(1, CHUNK_POINTS // self.vertex_count)
+        for start in range(0, len(flat), chunk):
+            d = (flat[start:start + chunk] - self.template_points).astype(np.float32).transpose(1, 0, 2)  # [Vt, C, 3]
+            c = d.shape[1]
+            change = _orthonormal_frames(template[:, None] + d, corners) - rest_frames[:, None]   # [T, C, 3, 3]
+            turn = sum(change[..., k, None] * rest_frames[:, None, None, :, k] for k in range(3))  # F'F^T - I
+            turn = (average @ turn.reshape(nf, 9 * c)).reshape(nt, c, 3, 3)
+            turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
+            rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
+            moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
+            out[start:start + c] = (rest + weights * moved).transpose(1, 0, 2)
         return out.reshape(*lead, self.vertex_count, 3)
 
     def to_template(self, character_points: np.ndarray) -> np.ndarray:
@@ -167,10 +167,10 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _orthonormal_frames(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
-    """[F, T, 3, 3] rotation frames of triangles ``corners`` [3, T] on ``points`` [F, Vt, 3]: columns
+    """[T, F, 3, 3] rotation frames of triangles ``corners`` [3, T] on ``points`` [Vt, F, 3]: columns
     the first edge's direction, the in-plane perpendicular and the unit normal."""
-    a = points[:, corners[0]]
-    e1, e2 = points[:, corners[1]] - a, points[:, corners[2]] - a
+    a = points[corners[0]]
+    e1, e2 = points[corners[1]] - a, points[corners[2]] - a
     x, z = _unit(e1), _unit(_cross(e1, e2))
     return np.stack([x, _cross(z, x), z], axis=-1)
 
