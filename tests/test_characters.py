@@ -77,8 +77,8 @@ def test_alignment_finds_the_head_in_any_unit_and_up_axis(small, axes, scale):
     b = bind(_mesh("moved", moved, c.faces))
     np.testing.assert_allclose(b.similarity.apply(moved), c.points, atol=2e-4)
     assert b.regions["lips"].tolist() == ref.regions["lips"].tolist()
-    np.testing.assert_allclose(b.pivot, (ref.pivot - [3.0, -2.0, 0.5]) * 0 + b.similarity.invert(
-        ref.similarity.apply(ref.pivot)), atol=1e-3)
+    # the derived pivot is the same point of the head, in the moved mesh's own space
+    np.testing.assert_allclose(b.similarity.apply(b.pivot), ref.similarity.apply(ref.pivot), atol=1e-3)
 
 
 def test_landmarks_bind_a_head_turned_where_auto_alignment_does_not_look(small):

@@ -2,10 +2,10 @@
 
 Run it with a Python that has ``bpy`` (4.5), not the project venv:
 
-    /path/to/bpy-python scripts/blender_check.py SHOT.usda EXPECTED.npz
+    /path/to/bpy-python scripts/blender_check_character.py SHOT.usda EXPECTED.npz
 
 ``EXPECTED.npz`` holds ``prim`` (the mesh path), ``frames`` and ``points`` [F, V, 3] as usd-core
-composes them (``scripts/blender_check.py`` itself never imports pxr). Prints one JSON line and
+composes them (``scripts/blender_check_character.py`` itself never imports pxr). Prints one JSON line and
 exits 1 when Blender's evaluated vertices differ from usd-core's by more than 1e-5 units.
 """
 from __future__ import annotations
