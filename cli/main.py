@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "asset": ("asset", "Build the default head asset from anny's CC0 data."),
     "bind": ("bind", "Bind a character head mesh of any topology to the face model."),
     "character": ("character", "Make a test character from the default head (remeshed, stylised)."),
+    "rig": ("rig", "Write an asset's ARKit blendshape rig (UsdSkel) into an overlay layer."),
+    "export": ("export", "Write a take's ARKit curves as a Live Link Face CSV or JSON."),
 }
 
 
@@ -35,26 +37,12 @@ class LazyGroup(click.Group):
         if name not in COMMANDS:
             return None
         module_name, _ = COMMANDS[name]
-        try:
-            module = importlib.import_module(f"difface_cli.commands.{module_name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"difface_cli.commands.{module_name}":
-                return _not_yet(name)
-            raise
-        return module.command
+        return importlib.import_module(f"difface_cli.commands.{module_name}").command
 
     def format_commands(self, ctx, formatter):
         rows = [(name, COMMANDS[name][1]) for name in self.list_commands(ctx)]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
-
-
-def _not_yet(name: str) -> click.Command:
-    @click.command(name=name, help=COMMANDS[name][1])
-    def missing():
-        raise click.ClickException(f"'difface {name}' is not available in this build yet")
-
-    return missing
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
@@ -64,17 +52,20 @@ def cli() -> None:
 
 
 def main() -> None:
-    from difface_usd.errors import DifaceError
+    from difface_usd.errors import DiffaceError
 
     try:
-        cli.main(standalone_mode=False)
+        cli.main(prog_name="difface", standalone_mode=False)
     except click.exceptions.Abort:
         click.echo("aborted", err=True)
         sys.exit(130)
     except click.ClickException as exc:
-        exc.show()
+        # One line, like every other user error (click's own usage block takes several).
+        ctx = getattr(exc, "ctx", None)
+        hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+        click.echo(f"difface: error: {exc.format_message()}{hint}", err=True)
         sys.exit(exc.exit_code)
-    except DifaceError as exc:
+    except DiffaceError as exc:
         click.echo(f"difface: error: {exc}", err=True)
         sys.exit(exc.exit_code)
 

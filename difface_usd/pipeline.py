@@ -15,14 +15,19 @@ from typing import Callable
 import numpy as np
 
 from difface_usd import __version__, bound
-from difface_usd.errors import OutputError, StageError, TopologyError
+from difface_usd.errors import EditError, OutputError, StageError, TopologyError
+from difface_usd.limits import check_overrides
+from difface_usd.stage.composition import check_after_writing, check_before_sampling
 from difface_usd.stage.constraints import face_known, face_on_stage, head_known, head_on_stage, paste
 from difface_usd.stage.current import current_orient, current_points
 from difface_usd.stage.edits import Edit, PartPlan, plan_part, read_edits
-from difface_usd.stage.layers import attach_sublayer, check_attachable, read_provenance, shadowing_opinions
+from difface_usd.stage.layers import (attach_sublayer, check_attachable, engine_record, read_provenance,
+                                      shadowing_opinions)
 from difface_usd.stage.output import (applied_edits, attach_layer, check_output, choose_output, n_vertices, same_file,
                                       stronger_layers, target_prim_objects)
 from difface_usd.stage.request import Target, find_targets
+from difface_usd.stage.skel import posed_points
+from difface_usd.stage.skel_plan import SkelPlan, plan_skel
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.writer import TargetResult, write_result_layer
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
@@ -35,6 +40,7 @@ class Plan:
     edits: list[Edit]
     face: PartPlan | None = None
     head: PartPlan | None = None
+    skel: SkelPlan | None = None          # blendshape output (difface:output), None = points only
     binding: object | None = None     # difface_usd.characters.Binding of a bound character mesh
 
 
@@ -73,9 +79,14 @@ def plan_edits(stage, targets: list[Target], output: str) -> list[Plan]:
     for target in targets:
         edits = read_edits(target_prim_objects(stage, target), target.shot, n_vertices(target), applied)
         plan = Plan(target, edits)
+        plan.skel = plan_skel(stage, target.face.path, target.face.rest, target.shot.times) \
+            if target.face is not None else None
         if edits and target.face is not None:
-            plan.face = plan_part(edits, "face", target.shot,
-                                  current_points(stage.GetPrimAtPath(target.face.path), target.shot))
+            mesh = stage.GetPrimAtPath(target.face.path)
+            current = current_points(mesh, target.shot)
+            if current is None:          # a blendShapes result: what the weights pose is what edits keep
+                current = posed_points(mesh, target.shot.times)
+            plan.face = plan_part(edits, "face", target.shot, current)
         if edits and target.head is not None:
             plan.head = plan_part(edits, "head", target.shot,
                                   current_orient(stage.GetPrimAtPath(target.head.path), target.shot))
@@ -118,6 +129,8 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
             "facePlan": _part_fingerprint(plan.face), "headPlan": _part_fingerprint(plan.head),
             "binding": plan.binding.digest() if plan.binding is not None else None,
         })
+        if plan.skel is not None:          # only then: points-only requests keep their earlier hashes
+            items[-1]["skel"] = plan.skel.fingerprint()
     blob = json.dumps({"tool": __version__, "targets": items}, sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()
 
@@ -168,33 +181,42 @@ def synthesize_target(plan: Plan, models, progress=None) -> tuple[TargetResult, 
         sampler=t.settings.sampler, guidance=t.settings.guidance,
         edits=_engine_edits(plan, fps, n_model) if plan.edits else None,
         frames=n_model if t.audio is None else None,
-        template=bound.engine_template(plan), parts=t.parts, progress=progress,
+        template=None if plan.skel and plan.skel.retarget else bound.engine_template(plan), parts=t.parts,
+        progress=progress,
         style=t.settings.style or None)
     result = TargetResult(t.shot)
     if t.face is not None:
         result.face_path = t.face.path
-        on_stage = face_on_stage(bound.from_engine(plan, synthesis.face), synthesis.fps, t.shot)
+        face = synthesis.face if plan.skel and plan.skel.retarget else bound.from_engine(plan, synthesis.face)
+        on_stage = face_on_stage(face, synthesis.fps, t.shot)
         result.points = paste(bound.blend_keys(on_stage, plan, t.shot.tcps), plan.face)
     if t.head is not None:
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
         result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
+    if plan.skel is not None:
+        result.skel = plan.skel.result(result.points, str(result.host), plan.face)
+        if plan.skel.replaces_points:
+            result.points = None       # a point cache would hide the blendshape animation in DCCs
     return result, synthesis.provenance
 
 
 def written_properties(plans: list[Plan]) -> list[str]:
     props = []
     for plan in plans:
-        if plan.target.face is not None:
+        if plan.target.face is not None and (plan.skel is None or not plan.skel.replaces_points):
             props += [f"{plan.target.face.path}.points", f"{plan.target.face.path}.extent"]
+        if plan.skel is not None:
+            props += plan.skel.written_properties()
         if plan.target.head is not None:
             props += [f"{plan.target.head.path}.xformOpOrder"]
     return props
 
 
-def read_plans(stage, prims: list[str] | None, output: str | None, overrides: dict) -> tuple[list[Plan], str]:
+def read_plans(stage, prims: list[str] | None, output: str | None, overrides: dict,
+               output_roots: list[str] | tuple[str, ...] = ()) -> tuple[list[Plan], str]:
     """The targets and their edits, read with the output layer muted, and the output path."""
     targets = find_targets(stage, prims, **overrides)
-    out = choose_output(stage, targets, output)
+    out = choose_output(stage, targets, output, output_roots)
     check_output(stage, out)
     used = [layer for layer in stage.GetUsedLayers() if same_file(layer, out)]
     if used:
@@ -216,9 +238,14 @@ def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
         if key not in loaded:
             loaded[key] = load_models(plan.target.settings.model)
         face_model = loaded[key].face if plan.target.face else None
+        if plan.skel is not None:
+            plan.skel.retarget = plan.skel.needs_retarget(face_model)
+            if plan.skel.retarget and plan.face is not None:
+                raise EditError(f"{plan.target.face.path}: face edits on a character driven through ARKit weights "
+                                "are not supported; edit the weights in the DCC")
         if plan.binding is not None:
             bound.check_bound(plan, face_model)
-        else:
+        elif plan.skel is None or not plan.skel.retarget:
             check_topology(plan.target, face_model)
     hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
     return loaded, hashes
@@ -231,6 +258,7 @@ def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict,
     face part, else its head), not the authored "model default" sentinels.
     """
     first = plans[0].target.settings
+    model_names = {p.target.driver: p.target.settings.model_name for p in plans}
     parts = engine[plans[0].target.driver]["engine"]["parts"]
     used = parts.get("face") or parts["head"]
     return {
@@ -238,29 +266,70 @@ def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict,
         "seed": first.seed, "samples": first.samples, "sampler": used["sampler"],
         "steps": int(used["steps"]), "guidance": float(used["guidance"]),
         "audioHash": plans[0].target.audio.sha256 if plans[0].target.audio else "",
-        "stage": stage.GetRootLayer().realPath,
+        "stage": os.path.basename(stage.GetRootLayer().realPath),
         "appliedEdits": [e.key for p in plans for e in p.edits],
-        "targets": engine,
+        "targets": {driver: _portable(record, model_names[driver]) for driver, record in engine.items()},
     }
+
+
+def _portable(record: dict, model_name: str) -> dict:
+    """An engine record without the absolute model paths it carries: the same shot on another
+    farm node or checkout gives the same bytes (the model is identified by its hash)."""
+    parts = {part: {**prov, "model": model_name} for part, prov in record["engine"]["parts"].items()}
+    return {**record, "engine": {**record["engine"], "parts": parts}}
+
+
+def check_placement(stage, plans: list[Plan], out: str, target_layer, attach: bool) -> list[str]:
+    """Before sampling: the result can be attached where asked and will show on the composed stage.
+
+    Raises when attaching; returns warnings otherwise (``--output`` a TD attaches elsewhere).
+    """
+    if attach:
+        check_attachable(target_layer)
+    shadowed = shadowing_opinions(stronger_layers(stage, target_layer), written_properties(plans))
+    if shadowed and attach:
+        raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "
+                         "could not override it; author the mesh/head in a referenced asset or a sublayer")
+    warnings = [f"{s}: the result cannot override it from a sublayer" for s in shadowed]
+    covered = {s.split(" in ")[0] for s in shadowed}
+    return warnings + [w for w in check_before_sampling(stage, [p.target for p in plans], output=out,
+                                                        attach_layer=target_layer, attach=attach)
+                       if w.split(": ")[0] not in covered]
+
+
+def synthesize_all(plans: list[Plan], loaded: dict, progress=None) -> tuple[list[TargetResult], dict]:
+    results, engine = [], {}
+    for plan in plans:
+        driver = plan.target.driver
+        report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
+        result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
+        results.append(result)
+        engine[driver] = {"prims": plan.target.prims, "engine": engine_record(engine_prov)}
+        if result.skel is not None:
+            engine[driver]["blendShapes"] = result.skel.provenance
+    return results, engine
 
 
 def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = None, output: str | None = None,
                   model: str | None = None, samples: int | None = None, seed: int | None = None,
                   steps: int | None = None, sampler: str | None = None, guidance: float | None = None,
                   attach: bool = False, attach_to: str | None = None, force: bool = False,
+                  output_roots: list[str] | tuple[str, ...] = (),
                   progress: Callable[[str, int, int], None] | None = None) -> Summary:
     """Synthesize every (or the chosen) difface prim of a stage into one result layer.
 
     Flags override the authored values for this run only. ``progress(prim, done, total)`` reports
     denoising steps. The stage's own layers are never written, except the root (or ``attach_to``)
-    layer when attaching. Every check runs before the first sampling step.
+    layer when attaching. An authored ``difface:outputLayer`` must lie in the shot's folder, in
+    ``DIFFACE_OUTPUT_ROOTS`` or in ``output_roots``. Every check runs before the first sampling step.
     """
     timings = {}
     clock = time.perf_counter()
-    stage = open_stage(stage_path)
     overrides = dict(model=model and os.path.abspath(model), samples=samples, seed=seed, steps=steps,
-                     sampler=sampler, guidance=guidance)
-    plans, out = read_plans(stage, prims, output, overrides)
+                     sampler=sampler, guidance=guidance, model_name=model and os.path.basename(os.path.normpath(model)))
+    check_overrides(**overrides)
+    stage = open_stage(stage_path)
+    plans, out = read_plans(stage, prims, output, overrides, output_roots)
     timings["read"] = time.perf_counter() - clock
 
     clock = time.perf_counter()
@@ -270,12 +339,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
 
     will_attach = attach or attach_to is not None
     target_layer = attach_layer(stage, attach_to)
-    if will_attach:
-        check_attachable(target_layer)
-    shadowed = shadowing_opinions(stronger_layers(stage, target_layer), written_properties(plans))
-    if shadowed and will_attach:
-        raise StageError(f"{shadowed[0]}: authored above where the result would be attached, so the result "
-                         "could not override it; author the mesh/head in a referenced asset or a sublayer")
+    warnings = check_placement(stage, plans, out, target_layer, will_attach)
 
     previous = read_provenance(out)
     dropped = sorted(set((previous or {}).get("targets", {})) - {p.target.driver for p in plans})
@@ -285,13 +349,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     written = force or previous is None or previous.get("requestHash") != request
     if written:
         clock = time.perf_counter()
-        results, engine = [], {}
-        for plan in plans:
-            driver = plan.target.driver
-            report = (lambda done, total, prim=driver: progress(prim, done, total)) if progress else None
-            result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report)
-            results.append(result)
-            engine[driver] = {"prims": plan.target.prims, "engine": engine_prov}
+        results, engine = synthesize_all(plans, loaded, progress)
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),
@@ -301,6 +359,9 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
     layers_written = [out] if written else []
     if will_attach and attach_sublayer(target_layer, out):
         layers_written.append(target_layer.realPath)
+    if written:
+        warnings += [w for w in check_after_writing(stage, results, output=out, attach_layer=target_layer,
+                                                    attach=will_attach) if w not in warnings]
     shots = {p.target.driver: p.target.shot for p in plans}
     return Summary(
         stage=stage.GetRootLayer().realPath, output=out, written=written, request_hash=request,
@@ -310,5 +371,4 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
         samples=max(p.target.settings.samples for p in plans),
         edits=[f"{e.prim}:{e.name}" for p in plans for e in p.edits],
         attached_to=target_layer.realPath if will_attach else None, layers_written=layers_written,
-        warnings=[f"{s}: the result cannot override it from a sublayer" for s in shadowed],
-        timings={k: round(v, 4) for k, v in timings.items()})
+        warnings=warnings, timings={k: round(v, 4) for k, v in timings.items()})

@@ -6,11 +6,9 @@ The model is trained by the engine's own training code on the engine's fabricate
 from __future__ import annotations
 
 import hashlib
-import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 import soundfile as sf
 
 import difface_usd.stage  # noqa: F401  registers the schemas at collection, before any test touches the registry
@@ -34,13 +32,6 @@ def tiny_model_dir(root: Path) -> Path:
                   progress=False)
         _MODEL["dir"] = out
     return _MODEL["dir"]
-
-
-@pytest.fixture(scope="session")
-def tiny_model(tmp_path_factory) -> Path:
-    if "torch" in sys.modules:
-        sys.modules["torch"].set_num_threads(2)
-    return tiny_model_dir(tmp_path_factory.getbasetemp())
 
 
 def write_wav(path: Path, seconds: float = 2.0, index: int = 7, rate: int = 16000) -> Path:

@@ -9,7 +9,7 @@ from difface_usd.datasets.base import Clip
 from difface_usd.engine.checkpoints import load_model
 from difface_usd.engine.training import TrainConfig, closure_weights, random_head_masks, train
 from difface_usd.errors import TopologyError
-from helpers_engine import make_clip, make_dataset, trained_models, one_thread  # noqa: F401 (autouse fixture)
+from helpers_engine import make_clip, make_dataset, trained_models
 
 
 def _cfg(part="face", **kw):
@@ -39,6 +39,16 @@ def test_validation_loss_falls_during_training():
         path = train(clips, d, cfg, progress=False)
         after = json.loads(path.with_suffix(".json").read_text())["training"]["val_loss"]
     assert after < 0.7 * before
+
+
+def test_progress_callback_sees_every_step_and_the_validation_loss(tmp_path):
+    clips = make_dataset(3, seconds=1.5)
+    train(clips, tmp_path, _cfg(steps=2), progress=False)
+    seen = []
+    train(clips, tmp_path, _cfg(steps=5, val_every=2), progress=seen.append)   # resumes at step 2
+    assert [s.step for s in seen] == [3, 4, 5] and {s.total for s in seen} == {5} and {s.part for s in seen} == {"face"}
+    assert seen[0].val_loss is None and seen[1].val_loss is not None and seen[2].val_loss != seen[1].val_loss
+    assert all(np.isfinite(s.loss) for s in seen)
 
 
 def test_resume_continues_exactly(tmp_path):

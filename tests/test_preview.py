@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
-from difface_usd.errors import DifaceError, OutputError, StageError
+from difface_usd.errors import DiffaceError, OutputError, StageError
 from hydra_preview import render
 from hydra_preview.exr import read_exr
 from hydra_preview.review import probe_movie
 from hydra_preview.sample_stage import build_sample_stage
-from hydra_preview.scene import Shot, auto_camera, fan_triangulate
+from hydra_preview.scene import PreviewShot, auto_camera, fan_triangulate
+from hydra_preview.shading import vertex_normals
 
 RES = (128, 128)
 JAW = [0.0, 1.0, 0.0, 1.0, 0.5, 0.0]   # frames 1..6: closed, open, closed, ...
@@ -55,19 +56,38 @@ def shot(tmp_path_factory):
 
 
 def _pixel_of(point, shot_path, frames):
-    cam = auto_camera([Shot(shot_path)], frames, RES[0] / RES[1])
+    cam = auto_camera([PreviewShot(shot_path)], frames, RES[0] / RES[1])
     xy, depth = cam.to_pixels(cam.to_view(np.asarray(point, np.float64)[None]), *RES)
     return int(xy[0, 1]), int(xy[0, 0]), float(depth[0])
 
 
-def test_fan_triangulation_and_left_handed_winding():
-    tris = fan_triangulate(np.array([4, 3, 5]), np.arange(12))
-    assert tris.tolist() == [[0, 1, 2], [0, 2, 3], [4, 5, 6], [7, 8, 9], [7, 9, 10], [7, 10, 11]]
+def test_fan_triangulation_keeps_the_polygon_order():
+    tris = fan_triangulate(np.array([4, 3, 2, 5]), np.arange(14))   # the 2-vertex face is dropped
+    assert tris.tolist() == [[0, 1, 2], [0, 2, 3], [4, 5, 6], [9, 10, 11], [9, 11, 12], [9, 12, 13]]
+
+
+def test_left_handed_meshes_are_drawn_with_reversed_winding(tmp_path):
+    """The same quad, counter-clockwise seen from +Z: rightHanded faces +Z, leftHanded -Z."""
+    path = tmp_path / "winding.usda"
+    stage = Usd.Stage.CreateNew(str(path))
+    for name, orientation in (("/Right", UsdGeom.Tokens.rightHanded), ("/Left", UsdGeom.Tokens.leftHanded)):
+        mesh = UsdGeom.Mesh.Define(stage, name)
+        mesh.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
+        mesh.CreateFaceVertexCountsAttr([4])
+        mesh.CreateFaceVertexIndicesAttr([0, 1, 2, 3])
+        mesh.CreateOrientationAttr(orientation)
+    stage.GetRootLayer().Save()
+    drawn = {m.path: m for m in PreviewShot(path).meshes(0)}
+    assert drawn["/Right"].triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert drawn["/Left"].triangles.tolist() == [[2, 1, 0], [3, 2, 0]]
+    for name, z in (("/Right", 1.0), ("/Left", -1.0)):
+        normals = vertex_normals(drawn[name].points, drawn[name].triangles)
+        np.testing.assert_allclose(normals, np.tile([0.0, 0.0, z], (4, 1)), atol=1e-6)
 
 
 def test_traversal_prunes_invisible_and_proxy_keeps_instance_proxies(shot):
     path, _ = shot
-    drawn = {m.path for m in Shot(path).meshes(1)}
+    drawn = {m.path for m in PreviewShot(path).meshes(1)}
     assert drawn == {"/Head/Face", "/Marker/Geo"}
 
 
@@ -229,7 +249,7 @@ def test_auto_falls_back_to_the_rasterizer_when_vtk_cannot_render(shot, tmp_path
     monkeypatch.setenv("HYDRA_PREVIEW_VTK_PROBE", "failed: exit code 139 (simulated)")
     report = render(path, tmp_path, frames="1:1", resolution=(32, 32), backend="auto", workers=1)
     assert report.backend == "raster" and "139" in report.fallback_reason
-    with pytest.raises(DifaceError, match="VTK cannot render"):
+    with pytest.raises(DiffaceError, match="VTK cannot render"):
         render(path, tmp_path, frames="1:1", resolution=(32, 32), backend="vtk", workers=1)
 
 
@@ -281,7 +301,7 @@ def test_unreadable_stage_and_missing_audio_fail_before_any_frame(shot, tmp_path
     build_sample_stage(path, n_frames=2)
     (tmp_path / "mute.wav").unlink()
     out = tmp_path / "b"
-    with pytest.raises(DifaceError, match="mute.wav"):
+    with pytest.raises(DiffaceError, match="mute.wav"):
         render(path, out, resolution=(32, 32), backend="raster", movie=True, workers=1)
     assert not out.exists()
 
@@ -297,7 +317,7 @@ def test_display_color_interpolations_become_vertex_colours(tmp_path, interpolat
     cube = _cube(stage, "/Cube", (0, 0, 0), 1.0)
     cube.CreateDisplayColorPrimvar(interpolation).Set(values)
     stage.GetRootLayer().Save()
-    (mesh,) = Shot(path).meshes(0)
+    (mesh,) = PreviewShot(path).meshes(0)
     assert len(mesh.triangles) == 12                       # 6 quads, fan-triangulated
     assert np.allclose(mesh.colors[0], expected_vertex0)   # vertex 0 touches faces 0, 2 and 4
 

@@ -8,15 +8,8 @@ from pathlib import Path
 import click
 
 from difface_cli.commands.process import step_progress
-from difface_cli.commands.synth import synth_shot
 
 DEMO_SAMPLES = 3
-
-
-def demo_audio() -> Path:
-    import difface_usd
-
-    return Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
 
 
 def _render(shot: Path, out: Path, quiet: bool) -> dict | None:
@@ -60,8 +53,10 @@ def _character(out: Path, audio: Path, model, force: bool, quiet: bool, render: 
 def command(out_dir, model, no_render, force, as_json):
     """Synthesize, process and render the bundled clip with three samples."""
     from difface_usd.errors import AudioError
+    from difface_usd.shipped import DEMO_AUDIO as audio
+    from difface_usd.stage.shot import head_asset_path
+    from difface_usd.synth import synth_shot
 
-    audio = demo_audio()
     if not audio.is_file():
         raise AudioError(f"{audio}: the bundled demo clip is missing from this install")
     out = Path(out_dir).absolute()
@@ -72,7 +67,7 @@ def command(out_dir, model, no_render, force, as_json):
                              progress=progress)
     preview = None if no_render else _render(out / "shot.usda", out / "preview", as_json)
     character = _character(out, audio, model, force, as_json, render=not no_render)
-    report = {"shot": str(out / "shot.usda"), "headAsset": str(out / "shot.head.usda"), "audio": str(audio),
+    report = {"shot": str(out / "shot.usda"), "headAsset": str(head_asset_path(out / "shot.usda")), "audio": str(audio),
               "process": summary.as_dict(), "preview": preview, "character": character,
               "seconds": round(time.perf_counter() - started, 3)}
     if as_json:

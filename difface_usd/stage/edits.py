@@ -8,14 +8,17 @@ chains of edits in separate edit layers compose.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from pxr import Usd
 
 from difface_usd.errors import EditError
+from difface_usd.limits import check_finite
 from difface_usd.stage import names
-from difface_usd.stage.timing import Shot
+from difface_usd.stage.timing import ShotTiming
+from difface_usd.stage.tokens import check_token
 
 
 @dataclass
@@ -45,7 +48,7 @@ def edit_names(prim: Usd.Prim) -> list[str]:
     return [s[len(prefix):] for s in prim.GetAppliedSchemas() if s.startswith(prefix)]
 
 
-def _keys(prim: Usd.Prim, attr_name: str, shot: Shot, convert) -> dict[int, np.ndarray]:
+def _keys(prim: Usd.Prim, attr_name: str, shot: ShotTiming, convert) -> dict[int, np.ndarray]:
     attr = prim.GetAttribute(attr_name)
     keys = {}
     if not attr:
@@ -55,7 +58,9 @@ def _keys(prim: Usd.Prim, attr_name: str, shot: Shot, convert) -> dict[int, np.n
         if frame is None:
             raise EditError(f"{prim.GetPath()}.{attr_name}: keyframe at time {time:g} is outside the shot "
                             f"(frames {shot.start:g}-{shot.end:g}) or between its frames")
-        keys[frame] = convert(attr.Get(time))
+        value = convert(attr.Get(time))
+        check_finite(value, f"{prim.GetPath()}.{attr_name}", f"the keyframe at time {time:g}", EditError)
+        keys[frame] = value
     return keys
 
 
@@ -63,7 +68,7 @@ def _quat(value) -> np.ndarray:
     return np.array([value.GetReal(), *value.GetImaginary()], dtype=np.float32)
 
 
-def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> Edit | None:
+def read_edit(prim: Usd.Prim, name: str, shot: ShotTiming, n_vertices: int | None) -> Edit | None:
     """The edit ``name`` on ``prim``, or None when disabled."""
     attr = lambda prop: prim.GetAttribute(names.edit_attr(name, prop))  # noqa: E731
     if not attr("enabled").Get():
@@ -71,22 +76,30 @@ def read_edit(prim: Usd.Prim, name: str, shot: Shot, n_vertices: int | None) -> 
     where = f"{prim.GetPath()}.{names.edit_attr(name, 'ranges')}"
     ranges = []
     for first, last in attr("ranges").Get() or []:
+        if not (math.isfinite(first) and math.isfinite(last)):
+            raise EditError(f"{where}: range ({first!r}, {last!r}) is not a pair of finite frame numbers")
         if last < first:
             raise EditError(f"{where}: range ({first:g}, {last:g}) ends before it starts")
         if last < shot.start or first > shot.end:
             raise EditError(f"{where}: range ({first:g}, {last:g}) is outside the shot "
                             f"(frames {shot.start:g}-{shot.end:g})")
         ranges.append((float(first), float(last)))
+    part = check_token(str(attr("part").Get()), schema=names.EDIT_API, prop="part",
+                       where=f"{prim.GetPath()}.{names.edit_attr(name, 'part')}", error=EditError)
     face_keys = _keys(prim, names.edit_attr(name, "points"), shot, lambda v: np.asarray(v, np.float32))
     for frame, points in face_keys.items():
         if n_vertices is not None and points.shape != (n_vertices, 3):
             raise EditError(f"{prim.GetPath()}.{names.edit_attr(name, 'points')}: keyframe at time "
                             f"{shot.start + frame:g} has {len(points)} points, the mesh has {n_vertices}")
     head_keys = _keys(prim, names.edit_attr(name, "orient"), shot, _quat)
-    return Edit(str(prim.GetPath()), name, str(attr("part").Get()), ranges, face_keys, head_keys)
+    for frame, quat in head_keys.items():
+        if not np.any(quat):                       # (0, 0, 0, 0) is no rotation at all
+            raise EditError(f"{prim.GetPath()}.{names.edit_attr(name, 'orient')}: keyframe at time "
+                            f"{shot.start + frame:g} is the zero quaternion, not a rotation")
+    return Edit(str(prim.GetPath()), name, part, ranges, face_keys=face_keys, head_keys=head_keys)
 
 
-def read_edits(prims: list[Usd.Prim], shot: Shot, n_vertices: int | None, applied: set[str]) -> list[Edit]:
+def read_edits(prims: list[Usd.Prim], shot: ShotTiming, n_vertices: int | None, applied: set[str]) -> list[Edit]:
     """Enabled edits on ``prims`` that no result layer in the stack has applied yet."""
     edits = []
     for prim in prims:
@@ -105,12 +118,8 @@ class PartPlan:
     keys: dict[int, np.ndarray]                 # shot frame -> exact value to meet
     current: np.ndarray | None                  # [N, ...] the composed animation to keep, None = none
 
-    @property
-    def touches_everything(self) -> bool:
-        return self.current is None or bool(self.regenerate.all())
 
-
-def plan_part(edits: list[Edit], part: str, shot: Shot, current: np.ndarray | None) -> PartPlan | None:
+def plan_part(edits: list[Edit], part: str, shot: ShotTiming, current: np.ndarray | None) -> PartPlan | None:
     """Combine the edits that touch ``part``. A part no edit touches is kept as it is (None when
     there is nothing to keep: then it is sampled in full)."""
     relevant = [e for e in edits if e.regenerates(part) or (e.face_keys if part == "face" else e.head_keys)]

@@ -4,6 +4,7 @@ from __future__ import annotations
 FACE_API = "DiffaceFaceAPI"
 HEAD_API = "DiffaceHeadAPI"
 EDIT_API = "DiffaceEditAPI"
+SAMPLING_API = "DiffaceSamplingAPI"   # the sampling properties both Face and Head APIs carry
 BINDING_API = "DiffaceBindingAPI"
 BINDING_PREFIX = "difface:binding"
 EDIT_PREFIX = "difface:edit"
@@ -19,6 +20,8 @@ CONDITIONING = "difface:conditioning"
 STYLE = "difface:style"
 OUTPUT_LAYER = "difface:outputLayer"
 PIVOT = "difface:pivot"
+OUTPUT = "difface:output"                      # points | blendShapes | both (DiffaceFaceAPI)
+NAME_MAP = "difface:blendShapeNameMap"
 
 # Ops the result layer appends to the head's own xformOpOrder (turn about the neck pivot).
 PIVOT_OP = "xformOp:translate:diffacePivot"
@@ -28,6 +31,11 @@ RESULT_OPS = (PIVOT_OP, ORIENT_OP, INVERSE_PIVOT_OP)
 
 VARIANT_SET = "diffaceSample"
 PROVENANCE_KEY = "difface"   # customLayerData key of a result layer
+
+# The blendshape rig difface authors (difface rig) and the animation a result binds to it.
+RIG_SKELETON = "DiffaceSkel"
+RIG_JOINT = "root"
+ANIMATION = "DiffaceAnimation"
 
 
 def edit_attr(name: str, prop: str) -> str:
