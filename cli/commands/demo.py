@@ -32,6 +32,7 @@ def _character(out: Path, audio: Path, model, force: bool, quiet: bool, render: 
     from difface_usd.characters.make import stylised
     from difface_usd.stage.binding import bind_prim
     from difface_usd.stage.character_asset import MESH, write_character_asset
+    from difface_usd.synth import synth_shot
 
     asset = write_character_asset(out / "character.usda", stylised())
     binding, overlay = bind_prim(asset, MESH)
