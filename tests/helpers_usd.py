@@ -79,3 +79,26 @@ def composed_points(stage_path: Path, prim: str = "/Shot/Head/Face") -> tuple[np
     attr = stage.GetPrimAtPath(prim).GetAttribute("points")
     times = np.array(attr.GetTimeSamples())
     return times, np.stack([np.asarray(attr.Get(t)) for t in times]) if len(times) else np.zeros((0,))
+
+
+def add_edit_layer(shot: Path, prim: str, name: str, ranges, keys: dict | None = None, tcps: float = 24.0) -> Path:
+    """``shot``'s folder/NAME.usda with ``DiffaceEditAPI:NAME`` on ``prim`` (ranges, point keyframes
+    ``{frame: points}``), sublayered at the top of ``shot``."""
+    from pxr import Sdf
+
+    path = Path(shot).parent / f"{name}.usda"
+    layer = Sdf.Layer.CreateNew(str(path))
+    layer.timeCodesPerSecond = layer.framesPerSecond = tcps
+    face = Sdf.CreatePrimInLayer(layer, prim)
+    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=[f"DiffaceEditAPI:{name}"]))
+    if keys:
+        spec = Sdf.AttributeSpec(face, f"difface:edit:{name}:points", Sdf.ValueTypeNames.Point3fArray)
+        for frame, points in keys.items():
+            layer.SetTimeSample(spec.path, float(frame), np.asarray(points, np.float32))
+    spec = Sdf.AttributeSpec(face, f"difface:edit:{name}:ranges", Sdf.ValueTypeNames.Float2Array, Sdf.VariabilityUniform)
+    spec.default = ranges
+    layer.Save()
+    root = Sdf.Layer.FindOrOpen(str(shot))
+    root.subLayerPaths.insert(0, f"./{path.name}")
+    root.Save()
+    return path

@@ -18,7 +18,7 @@ from difface_usd.pipeline import process_stage
 from difface_usd.stage.binding import read_binding
 from difface_usd.stage.character_asset import MESH, write_character_asset
 from difface_usd.stage.shot import write_shot
-from helpers_usd import digest_files, write_wav
+from helpers_usd import add_edit_layer, digest_files, write_wav
 
 SMALL = Path(__file__).parent / "data" / "characters" / "remeshed_small.usda"
 GEO = "/Shot/Head/Geo"
@@ -97,18 +97,7 @@ def test_keyframe_on_the_bound_character_is_met_exactly(bound, tmp_path):
     binding = read_binding(stage.GetPrimAtPath(GEO))
     key = base[10].copy()
     key[binding.regions["jaw"], 1] -= 0.01                                  # drop the jaw 1 cm at frame 11
-    layer = Sdf.Layer.CreateNew(str(tmp_path / "fix.usda"))
-    layer.timeCodesPerSecond = layer.framesPerSecond = 24
-    face = Sdf.CreatePrimInLayer(layer, GEO)
-    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["DiffaceEditAPI:fix"]))
-    keys = Sdf.AttributeSpec(face, "difface:edit:fix:points", Sdf.ValueTypeNames.Point3fArray)
-    layer.SetTimeSample(keys.path, 11.0, key.astype(np.float32))
-    ranges = Sdf.AttributeSpec(face, "difface:edit:fix:ranges", Sdf.ValueTypeNames.Float2Array, Sdf.VariabilityUniform)
-    ranges.default = [(6, 16)]
-    layer.Save()
-    root = Sdf.Layer.FindOrOpen(str(shot))
-    root.subLayerPaths.insert(0, "./fix.usda")
-    root.Save()
+    add_edit_layer(shot, GEO, "fix", [(6, 16)], keys={11: key})
     process_stage(shot, attach=True, **FAST)
     times, edited = _points(shot)
     np.testing.assert_array_equal(edited[10], key.astype(np.float32))      # met exactly on the character

@@ -7,7 +7,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom
 
 from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
-from helpers_usd import composed_points, digest_files, tiny_shot, write_wav
+from helpers_usd import add_edit_layer, composed_points, digest_files, tiny_shot, write_wav
 
 
 def assert_camel_case_with_one_audio_hash(record) -> None:
@@ -109,19 +109,8 @@ def _edit_layer(folder, name, shot_path, frame, ranges, offset):
     stage = Usd.Stage.Open(str(shot_path))
     current = np.asarray(stage.GetPrimAtPath("/Shot/Head/Face").GetAttribute("points").Get(frame))
     key = (current + np.float32(offset)).astype(np.float32)
-    layer = Sdf.Layer.CreateNew(str(folder / f"{name}.usda"))
-    layer.timeCodesPerSecond = layer.framesPerSecond = stage.GetTimeCodesPerSecond()
-    face = Sdf.CreatePrimInLayer(layer, "/Shot/Head/Face")
-    face.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=[f"DiffaceEditAPI:{name}"]))
-    keys = Sdf.AttributeSpec(face, f"difface:edit:{name}:points", Sdf.ValueTypeNames.Point3fArray)
-    layer.SetTimeSample(keys.path, frame, key)
-    rng = Sdf.AttributeSpec(face, f"difface:edit:{name}:ranges", Sdf.ValueTypeNames.Float2Array,
-                            Sdf.VariabilityUniform)
-    rng.default = ranges
-    layer.Save()
-    root = Sdf.Layer.FindOrOpen(str(shot_path))
-    root.subLayerPaths.insert(0, f"./{name}.usda")
-    root.Save()
+    assert folder == shot_path.parent                  # the edit layer lies beside the shot
+    add_edit_layer(shot_path, "/Shot/Head/Face", name, ranges, keys={frame: key}, tcps=stage.GetTimeCodesPerSecond())
     return key
 
 
