@@ -37,3 +37,8 @@ class OutputError(DiffaceError):
 
 class DatasetError(DiffaceError):
     """Dataset folder, clip or pickle missing, malformed or unsafe."""
+
+
+class BindingError(DiffaceError):
+    """A character mesh cannot be bound (not a head, broken mesh, bad landmarks) or its binding does
+    not belong to it."""

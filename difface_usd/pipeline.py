@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 
-from difface_usd import __version__
+from difface_usd import __version__, bound
 from difface_usd.errors import EditError, OutputError, StageError, TopologyError
 from difface_usd.limits import check_overrides
 from difface_usd.stage.composition import check_after_writing, check_before_sampling
@@ -41,6 +41,7 @@ class Plan:
     face: PartPlan | None = None
     head: PartPlan | None = None
     skel: SkelPlan | None = None          # blendshape output (difface:output), None = points only
+    binding: object | None = None     # difface_usd.characters.Binding of a bound character mesh
 
 
 @dataclass
@@ -126,6 +127,7 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
             "head": [t.head.pivot.tolist(), t.head.own_ops] if t.head else None,
             "edits": [e.key for e in plan.edits],
             "facePlan": _part_fingerprint(plan.face), "headPlan": _part_fingerprint(plan.head),
+            "binding": plan.binding.digest() if plan.binding is not None else None,
         })
         if plan.skel is not None:          # only then: points-only requests keep their earlier hashes
             items[-1]["skel"] = plan.skel.fingerprint()
@@ -160,7 +162,8 @@ def _engine_edits(plan: Plan, fps: float, n_model: int):
     t = plan.target
     edits = Edits()
     if plan.face is not None:
-        edits.face_values, edits.face_mask = face_known(plan.face, t.shot, fps, n_model, t.face.rest)
+        values, edits.face_mask = face_known(plan.face, t.shot, fps, n_model, t.face.rest)
+        edits.face_values = bound.to_engine(plan, values)
     if plan.head is not None:
         edits.head_values, edits.head_mask = head_known(plan.head, t.shot, fps, n_model)
     return edits
@@ -180,13 +183,15 @@ def synthesize_target(plan: Plan, models, progress=None, synthesizer=None) -> tu
         sampler=t.settings.sampler, guidance=t.settings.guidance,
         edits=_engine_edits(plan, fps, n_model) if plan.edits else None,
         frames=n_model if t.audio is None else None,
-        template=t.face.rest if t.face and not (plan.skel and plan.skel.retarget) else None, parts=t.parts,
+        template=None if plan.skel and plan.skel.retarget else bound.engine_template(plan), parts=t.parts,
         progress=progress,
         style=t.settings.style or None)
     result = TargetResult(t.shot)
     if t.face is not None:
         result.face_path = t.face.path
-        result.points = paste(face_on_stage(synthesis.face, synthesis.fps, t.shot), plan.face)
+        face = synthesis.face if plan.skel and plan.skel.retarget else bound.from_engine(plan, synthesis.face)
+        on_stage = face_on_stage(face, synthesis.fps, t.shot)
+        result.points = paste(bound.blend_keys(on_stage, plan, t.shot.tcps), plan.face)
     if t.head is not None:
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
         result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
@@ -220,7 +225,9 @@ def read_plans(stage, prims: list[str] | None, output: str | None, overrides: di
         # Read the stage as it is without this result: the rerun and the edits see the same inputs.
         stage.MuteLayer(used[0].identifier)
         targets = find_targets(stage, prims, **overrides)
-    return plan_edits(stage, targets, out), out
+    plans = plan_edits(stage, targets, out)
+    bound.attach_bindings(stage, plans)
+    return plans, out
 
 
 def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
@@ -238,7 +245,9 @@ def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
             if plan.skel.retarget and plan.face is not None:
                 raise EditError(f"{plan.target.face.path}: face edits on a character driven through ARKit weights "
                                 "are not supported; edit the weights in the DCC")
-        if plan.skel is None or not plan.skel.retarget:
+        if plan.binding is not None:
+            bound.check_bound(plan, face_model)
+        elif plan.skel is None or not plan.skel.retarget:
             check_topology(plan.target, face_model)
     hashes = {k: "+".join(m.sha256 for m in (v.face, v.head) if m is not None) for k, v in loaded.items()}
     return loaded, hashes

@@ -5,6 +5,8 @@ FACE_API = "DiffaceFaceAPI"
 HEAD_API = "DiffaceHeadAPI"
 EDIT_API = "DiffaceEditAPI"
 SAMPLING_API = "DiffaceSamplingAPI"   # the sampling properties both Face and Head APIs carry
+BINDING_API = "DiffaceBindingAPI"
+BINDING_PREFIX = "difface:binding"
 EDIT_PREFIX = "difface:edit"
 
 AUDIO_REL = "difface:audio"

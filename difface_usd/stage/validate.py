@@ -73,6 +73,17 @@ def _topology(target: Target, model: str | None, retargetable: bool = False) -> 
     return []
 
 
+def _binding(stage: Usd.Stage, target: Target) -> list[Problem]:
+    """A bound mesh has any topology; its binding must belong to it."""
+    from difface_usd.stage.binding import read_binding
+
+    try:
+        read_binding(stage.GetPrimAtPath(target.face.path))
+    except DiffaceError as exc:
+        return [Problem("error", *_split(str(exc)), "difface:Binding")]
+    return []
+
+
 def _shadowed_result(stage: Usd.Stage, target: Target) -> list[Problem]:
     """The newest result layer of ``target`` in the stack must be what the composed stage shows."""
     results = result_layers_for(stage, target.driver)
@@ -102,7 +113,9 @@ def difface_problems(stage: Usd.Stage, model: str | None = None) -> list[Problem
         except DiffaceError as exc:
             problems.append(Problem("error", *_split(str(exc)), "difface:Target"))
             continue
-        problems += _topology(target, model, face is not None and weights_only(face)) + _shadowed_result(stage, target)
+        problems += _binding(stage, target) if face is not None and face.HasAPI(names.BINDING_API) \
+            else _topology(target, model, face is not None and weights_only(face))
+        problems += _shadowed_result(stage, target)
         try:
             read_edits([p for p in (face, head) if p is not None], target.shot,
                        len(target.face.rest) if target.face else None, set())
