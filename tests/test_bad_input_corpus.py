@@ -423,7 +423,7 @@ def no_sampling(monkeypatch):
     def tripwire(*args, **kwargs):
         raise AssertionError("sampling started: the bad input was not caught before it")
 
-    monkeypatch.setattr(api, "sample", tripwire)
+    monkeypatch.setattr(api, "sample_many", tripwire)     # every synthesis samples through it
 
 
 @pytest.mark.parametrize("case", CORPUS, ids=[c.id for c in CORPUS])
