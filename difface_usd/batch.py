@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Callable
 
 from difface_usd.atomic import write_text
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 
 OVERRIDES = ("model", "samples", "seed", "steps", "sampler", "guidance")
 
@@ -62,7 +62,7 @@ class ShotResult:
 def make_tasks(stages: list[str], *, output: str | None = None, force: bool = False, **overrides) -> list[ShotTask]:
     """Tasks for ``stages`` (duplicates dropped). ``output`` is for a single shot only."""
     if output is not None and len(stages) != 1:
-        raise DifaceError("--output names one result layer; give it with a single shot only")
+        raise DiffaceError("--output names one result layer; give it with a single shot only")
     chosen = tuple(sorted((k, os.path.abspath(v) if k == "model" else v)
                           for k, v in overrides.items() if k in OVERRIDES and v is not None))
     seen, tasks = set(), []
@@ -81,20 +81,20 @@ def read_manifest(path: str | os.PathLike) -> list[str]:
     try:
         text = path.read_text()
     except OSError as exc:
-        raise DifaceError(f"{path}: cannot read manifest ({exc.strerror or exc})") from None
+        raise DiffaceError(f"{path}: cannot read manifest ({exc.strerror or exc})") from None
     if path.suffix == ".json":
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise DifaceError(f"{path}: not valid JSON ({exc})") from None
+            raise DiffaceError(f"{path}: not valid JSON ({exc})") from None
         shots = data.get("shots") if isinstance(data, dict) else data
         if not isinstance(shots, list) or not all(isinstance(s, str) for s in shots):
-            raise DifaceError(f"{path}: expected a list of stage paths or {{\"shots\": [...]}}")
+            raise DiffaceError(f"{path}: expected a list of stage paths or {{\"shots\": [...]}}")
     else:
         shots = [line.split("#", 1)[0].strip() for line in text.splitlines()]
         shots = [s for s in shots if s]
     if not shots:
-        raise DifaceError(f"{path}: names no shots")
+        raise DiffaceError(f"{path}: names no shots")
     return [str(path.parent / s) for s in shots]
 
 
@@ -106,7 +106,7 @@ def run_shot(task: ShotTask, *, synthesizer=None, progress=None) -> ShotResult:
     try:
         summary = process_stage(task.stage, synthesizer=synthesizer, progress=progress, **task.kwargs())
     except Exception as exc:  # noqa: BLE001 - a shot's failure is its result, whatever it is
-        message = str(exc) if isinstance(exc, DifaceError) else f"{type(exc).__name__}: {exc}"
+        message = str(exc) if isinstance(exc, DiffaceError) else f"{type(exc).__name__}: {exc}"
         return ShotResult(task.stage, "failed", task.output, error=message.splitlines()[0] if message else repr(exc),
                           seconds=time.perf_counter() - clock, worker=_worker(),
                           summary={"traceback": traceback.format_exc()})
@@ -238,7 +238,7 @@ def run_dask(tasks: list[ShotTask], *, scheduler: str | None = None, workers: in
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise DifaceError("the dask executor needs the `distributed` package (pip install distributed)") from None
+        raise DiffaceError("the dask executor needs the `distributed` package (pip install distributed)") from None
     cluster = client = None
     try:
         if scheduler:

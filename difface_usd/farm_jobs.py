@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 from difface_usd.atomic import write_text
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 
 SPEC = "jobtemplate-2023-09"
 
@@ -65,10 +65,10 @@ def write_job(out: str | os.PathLike, shots: list[str], *, chunk_size: int | Non
     import yaml
 
     if not shots:
-        raise DifaceError("no shots for the job")
+        raise DiffaceError("no shots for the job")
     out = Path(out).absolute()
     if out.suffix not in (".yaml", ".yml", ".json"):
-        raise DifaceError(f"{out}: the job template must be a .yaml or .json file")
+        raise DiffaceError(f"{out}: the job template must be a .yaml or .json file")
     shots = [os.path.abspath(s) for s in shots]
     chunks = None
     if chunk_size:
@@ -93,4 +93,4 @@ def check_template(template: dict) -> None:
     try:
         decode_job_template(template=template)
     except DecodeValidationError as exc:
-        raise DifaceError(f"generated OpenJD template is invalid: {exc}") from None
+        raise DiffaceError(f"generated OpenJD template is invalid: {exc}") from None

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from difface_usd.errors import DifaceError, StageError
+from difface_usd.errors import DiffaceError, StageError
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ LIMITS = {
 FLAGS = {name: f"--{name}" for name in ("guidance", "seed", "samples", "steps")}
 
 
-def check_number(value, limit: Limit, where: str, error: type[DifaceError] = StageError):
+def check_number(value, limit: Limit, where: str, error: type[DiffaceError] = StageError):
     """``value`` as float (int for integer limits) when finite and inside ``limit``, else ``error``."""
     try:
         number = float(value)
@@ -66,7 +66,7 @@ def check_overrides(**overrides) -> None:
         check_token(overrides["sampler"], schema=names.SAMPLING_API, prop=names.SAMPLER, where="--sampler")
 
 
-def check_finite(values, where: str, what: str, error: type[DifaceError] = StageError) -> np.ndarray:
+def check_finite(values, where: str, what: str, error: type[DiffaceError] = StageError) -> np.ndarray:
     """``values`` as an array when every entry is finite, else ``error`` naming ``where``."""
     array = np.asarray(values, dtype=np.float64) if values is not None else np.zeros(0)
     if not np.all(np.isfinite(array)):

@@ -1,5 +1,5 @@
 """Property tests (hypothesis) of the three readers users feed: the audio decoder, the stage
-reader and the edit reader. Any input gives a finite result or a clean DifaceError; never another
+reader and the edit reader. Any input gives a finite result or a clean DiffaceError; never another
 exception, never NaN handed on. Example counts stay modest for CI time."""
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from hypothesis.extra import numpy as hnp
 from pxr import Gf, Sdf, Usd, Vt
 
 from difface_usd.audio_io import check_audio, load_audio
-from difface_usd.errors import DifaceError
+from difface_usd.errors import DiffaceError
 from difface_usd.stage.edits import read_edit
 from difface_usd.stage.request import find_targets
 from difface_usd.stage.timing import ShotTiming
@@ -31,7 +31,7 @@ INT32 = st.integers(min_value=-2**31, max_value=2**31 - 1)
 def _finite_or_clean_error(call):
     try:
         result = call()
-    except DifaceError as exc:
+    except DiffaceError as exc:
         assert str(exc) and "\n" not in str(exc)
         return None
     return result

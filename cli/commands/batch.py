@@ -43,13 +43,13 @@ def command(shots, manifest, executor, scheduler, workers, log_dir, output, mode
     Exit status 1 when any shot failed (the table on stderr names each file and error).
     """
     from difface_usd import batch
-    from difface_usd.errors import DifaceError
+    from difface_usd.errors import DiffaceError
 
     stages = list(shots) + (batch.read_manifest(manifest) if manifest else [])
     if not stages:
-        raise DifaceError("name shots, or a --manifest")
+        raise DiffaceError("name shots, or a --manifest")
     if scheduler and executor != "dask":
-        raise DifaceError("--scheduler needs --executor dask")
+        raise DiffaceError("--scheduler needs --executor dask")
     tasks = batch.make_tasks(stages, output=output, force=force, model=model, samples=samples, seed=seed,
                              steps=steps, sampler=sampler, guidance=guidance)
     clock = time.perf_counter()

@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from difface_usd import __version__
-from difface_usd.errors import DifaceError, EditError, ModelError, TopologyError
+from difface_usd.errors import DiffaceError, EditError, ModelError, TopologyError
 
 from .checkpoints import check_sampling_config, load_model, paths_for, sha256_file
 from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
@@ -167,7 +167,7 @@ def _read_audio(audio) -> tuple[np.ndarray, int, str]:
         try:
             raw, sr = audio
         except (TypeError, ValueError):
-            raise DifaceError("audio must be a path, a (samples, sample_rate) tuple or None") from None
+            raise DiffaceError("audio must be a path, a (samples, sample_rate) tuple or None") from None
         samples = check_audio(raw, sr)
     return samples, int(sr), audio_sha256(samples, sr)
 
@@ -296,9 +296,9 @@ class _LinePlan:
     def make(cls, line: Line, models: Models) -> "_LinePlan":
         parts = tuple(line.parts)
         if not parts or any(p not in PARTS for p in parts):
-            raise DifaceError(f"parts must be a non-empty subset of {PARTS}, got {parts}")
+            raise DiffaceError(f"parts must be a non-empty subset of {PARTS}, got {parts}")
         if line.samples < 1:
-            raise DifaceError(f"samples must be at least 1, got {line.samples}")
+            raise DiffaceError(f"samples must be at least 1, got {line.samples}")
         loaded = [models.get(p) for p in parts]
         fps_set = {m.fps for m in loaded}
         if len(fps_set) != 1:

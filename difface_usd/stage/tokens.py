@@ -9,7 +9,7 @@ import functools
 
 from pxr import Usd
 
-from difface_usd.errors import DifaceError, StageError
+from difface_usd.errors import DiffaceError, StageError
 
 
 @functools.cache
@@ -38,7 +38,7 @@ def allowed_tokens(schema_name: str, property_name: str) -> tuple[str, ...]:
 
 
 def check_token(value: str, *, schema: str, prop: str, where: str,
-                error: type[DifaceError] = StageError) -> str:
+                error: type[DiffaceError] = StageError) -> str:
     """``value`` when the schema allows it, else ``error`` naming ``where`` and the allowed tokens."""
     allowed = allowed_tokens(schema, prop)
     if value not in allowed:
