@@ -23,11 +23,18 @@ METRICS = {
     "lip_sync_mm": ("Lip-Sync (DTW)", "mm"),
     "lve_mm": ("LVE (max L2)", "mm"),
     "closure_rate": ("Bilabial closure", "fraction"),
+    "open_vowel_rate": ("Open vowels", "fraction"),
     "div_l_mm": ("Div^L", "mm"),
     "ba": ("BA", "0..1"),
     "ba_gt": ("BA of ground truth", "0..1"),
     "div_h_deg": ("Div^H", "degrees"),
 }
+# head rotation statistics (metrics.head_statistics), each beside the ground truth's:
+# "head_<stat>_<axis>" and "head_<stat>_<axis>_gt", degrees (drift: degrees per minute)
+HEAD_STATS = {"mean": "mean", "std": "std", "range": "range", "drift_per_min": "drift/min"}
+HEAD_METRICS = {f"head_{stat}_{axis}{gt}": (f"{label} {axis}{' (GT)' if gt else ''}",
+                                            "deg/min" if stat == "drift_per_min" else "degrees")
+                for stat, label in HEAD_STATS.items() for axis in metrics.HEAD_AXES for gt in ("", "_gt")}
 
 
 @dataclass
@@ -82,6 +89,8 @@ def score_clip(clip: Clip, face: np.ndarray | None, head: np.ndarray | None, fps
             out["closure_rate"] = float(np.nanmean([
                 metrics.bilabial_closure_rate(s, regions.upper, regions.lower, clip.meta["phonemes"], fps)
                 for s in face]))
+            out["open_vowel_rate"] = _mean_or_nan([
+                metrics.open_vowel_rate(s, regions.upper, regions.lower, clip.meta["phonemes"], fps) for s in face])
         if len(face) > 1:
             out["div_l_mm"] = metrics.lip_diversity(face, regions.lips)
     if head is not None and clip.head is not None and clip.audio is not None:
@@ -90,7 +99,27 @@ def score_clip(clip: Clip, face: np.ndarray | None, head: np.ndarray | None, fps
         out["ba_gt"] = metrics.head_beat_alignment(clip.head, clip.audio, clip.sample_rate, fps)
         if len(head) > 1:
             out["div_h_deg"] = metrics.head_diversity(head)
+        n = min(head.shape[1], len(clip.head))
+        out.update(head_scores(head[:, :n], clip.head[:n], fps))
     return out
+
+
+def head_scores(samples: np.ndarray, gt: np.ndarray, fps: float) -> dict[str, float]:
+    """The ``HEAD_METRICS`` of one clip: statistics of ``[K, F, 3]`` samples (mean over samples)
+    and of the ground-truth track."""
+    out = {}
+    gen = [metrics.head_statistics(s, fps) for s in samples]
+    truth = metrics.head_statistics(gt, fps)
+    for stat in HEAD_STATS:
+        for a, axis in enumerate(metrics.HEAD_AXES):
+            out[f"head_{stat}_{axis}"] = float(np.mean([g[stat][a] for g in gen]))
+            out[f"head_{stat}_{axis}_gt"] = float(truth[stat][a])
+    return out
+
+
+def _mean_or_nan(values: list[float]) -> float:
+    finite = [v for v in values if not math.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 @dataclass
@@ -101,7 +130,7 @@ class Report:
     def summary(self) -> dict[str, float]:
         """Mean of each metric over the clips that have it (NaN entries skipped)."""
         out = {}
-        for key in METRICS:
+        for key in (*METRICS, *HEAD_METRICS):
             values = [c[key] for c in self.clips if key in c and not math.isnan(c[key])]
             if values:
                 out[key] = float(np.mean(values))

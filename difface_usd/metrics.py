@@ -16,6 +16,9 @@ from scipy.spatial.transform import Rotation
 MM = 1000.0                       # metres -> millimetres
 BEAT_SIGMA = 3.0                  # frames: smoothing of head speed and tolerance of beat alignment
 BILABIALS = frozenset({"p", "b", "m"})
+# Low (open-jaw) vowels of lower-case ARPAbet; "ah" is left out: unstressed it is the schwa,
+# which barely opens the mouth, and the corpus' phone table has no stress marks to tell.
+OPEN_VOWELS = frozenset({"aa", "ae", "ao", "aw", "ay"})
 
 
 # ---------------------------------------------------------------------------------------------
@@ -86,6 +89,26 @@ def bilabial_closure_rate(vertices: np.ndarray, upper: Sequence[int], lower: Seq
     return hits / total if total else float("nan")
 
 
+def open_vowel_rate(vertices: np.ndarray, upper: Sequence[int], lower: Sequence[int],
+                    phonemes: Iterable[tuple[str, float, float]], fps: float,
+                    tolerance_s: float = 0.06, ratio: float = 0.4) -> float:
+    """Fraction of open vowels (``OPEN_VOWELS``) during which (widened by ``tolerance_s`` each
+    side) the lip aperture rises to at least ``ratio`` of the clip's aperture span above its
+    smallest aperture: the opening counterpart of :func:`bilabial_closure_rate`. ``nan`` when the
+    clip has no open vowel."""
+    aperture = lip_aperture(vertices, upper, lower)
+    threshold = aperture.min() + ratio * (aperture.max() - aperture.min())
+    times = np.arange(len(aperture)) / fps
+    hits = total = 0
+    for label, start, end in phonemes:
+        if label.lower().rstrip("012") not in OPEN_VOWELS:
+            continue
+        total += 1
+        near = (times >= start - tolerance_s) & (times <= end + tolerance_s)
+        hits += bool(near.any() and aperture[near].max() >= threshold)
+    return hits / total if total else float("nan")
+
+
 # ---------------------------------------------------------------------------------------------
 # diversity
 
@@ -112,6 +135,34 @@ def head_diversity(head_samples: np.ndarray) -> float:
     """Div^H (degrees): mean over sample pairs of the mean per-frame geodesic angle between the two
     head rotations, for ``[K, F, 3]`` axis-angle samples generated from the same audio."""
     return _mean_pairwise(np.asarray(head_samples, np.float64), lambda a, b: rotation_angle_deg(a, b).mean())
+
+
+# ---------------------------------------------------------------------------------------------
+# head-rotation statistics
+
+HEAD_AXES = ("nod", "turn", "tilt")   # axis-angle x, y, z (Y up)
+
+
+def head_statistics(head: np.ndarray, fps: float) -> dict[str, list[float]]:
+    """Per axis (x nod, y turn, z tilt; axis-angle components in degrees) of one ``[F, 3]`` track:
+    ``mean``, ``std``, ``range`` (max - min) and ``drift_per_min``: the slope of a least-squares
+    line through the track, in degrees per minute (0 for a track that holds its level)."""
+    deg = np.degrees(np.asarray(head, np.float64))
+    t_min = np.arange(len(deg)) / fps / 60.0
+    slope = np.polyfit(t_min, deg, 1)[0] if len(deg) > 1 else np.zeros(3)
+    return {"mean": deg.mean(0).tolist(), "std": deg.std(0).tolist(), "range": np.ptp(deg, 0).tolist(),
+            "drift_per_min": np.asarray(slope).tolist()}
+
+
+def window_means(head: np.ndarray, fps: float, window_s: float = 60.0) -> np.ndarray:
+    """Mean rotation (degrees, per axis) of each whole ``window_s`` window of a long track, ``[W, 3]``;
+    the per-minute means a long line must hold (a last partial window is left out unless it is the only one)."""
+    deg = np.degrees(np.asarray(head, np.float64))
+    size = max(1, int(round(window_s * fps)))
+    whole = len(deg) // size
+    if whole == 0:
+        return deg.mean(0, keepdims=True)
+    return deg[: whole * size].reshape(whole, size, 3).mean(1)
 
 
 # ---------------------------------------------------------------------------------------------

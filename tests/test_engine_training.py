@@ -119,3 +119,20 @@ def test_checkpoints_carry_the_training_data_box_and_fine_tuning_keeps_it(tmp_pa
     assert (tuned_extra["bounds.x0_low"] <= low).all() and (tuned_extra["bounds.x0_high"] >= high).all()
     head = load_model(train(clips, tmp_path / "head", _cfg("head", steps=2), progress=False))[2]
     assert head["bounds.x0_low"].shape == (3,) and "bounds.u0_low" not in head
+
+
+def test_short_clips_do_not_shorten_every_window():
+    """One short clip used to set the window of every batch (the first shipped head model trained
+    on 19-frame windows for a 288-frame setting): now only batches it starts are that short."""
+    from difface_usd.engine.training import PreparedClip, draw_batch
+
+    def clip(n):
+        return PreparedClip(f"c{n}", torch.zeros(n, 2), torch.zeros(n, 3), torch.ones(n), -1)
+
+    clips = [clip(20)] + [clip(300) for _ in range(9)]
+    gen = torch.Generator().manual_seed(0)
+    windows = [draw_batch(clips, 288, 4, gen)["target"].shape[1] for _ in range(50)]
+    assert set(windows) == {20, 288}
+    assert windows.count(288) > 35                          # about 9 in 10 batches start on a long clip
+    long_only = [draw_batch(clips[1:], 288, 4, gen)["target"].shape for _ in range(3)]
+    assert long_only == [(4, 288, 3)] * 3

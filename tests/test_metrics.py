@@ -102,3 +102,32 @@ def test_bilabial_closure_rate():
                 ("B", 0.05, 0.10)]     # open -> miss
     assert M.bilabial_closure_rate(verts, UPPER, LOWER, phonemes, fps) == pytest.approx(1 / 3)
     assert math.isnan(M.bilabial_closure_rate(verts, UPPER, LOWER, [("aa", 0.1, 0.2)], fps))
+
+
+def test_open_vowel_rate():
+    fps = 30.0
+    aperture = np.full(30, 2.0)                              # span 2..12 mm: threshold 2 + 0.4 * 10 = 6 mm
+    aperture[9] = 12.0                                       # wide open at 0.30 s
+    aperture[20] = 5.0                                       # opens, but below 40% of the span
+    verts = mouth(aperture)
+    phonemes = [("aa", 0.33, 0.38),    # peak 30 ms before the vowel: within 60 ms -> hit
+                ("AE1", 0.66, 0.68),   # stress digit stripped; 5 mm < 6 mm -> miss
+                ("ah", 0.30, 0.40),    # schwa-like: not an open vowel, ignored
+                ("p", 0.30, 0.40)]     # ignored
+    assert M.open_vowel_rate(verts, UPPER, LOWER, phonemes, fps) == pytest.approx(1 / 2)
+    assert math.isnan(M.open_vowel_rate(verts, UPPER, LOWER, [("p", 0.1, 0.2)], fps))
+
+
+def test_head_statistics_and_window_means():
+    fps = 30.0
+    t = np.arange(120) / fps                                 # 4 s
+    turn = np.radians(2.0 + 3.0 * t / 60.0)                  # 2 degrees, rising 3 degrees a minute
+    head = np.stack([np.zeros_like(t), turn, np.radians(np.where(t < 2, -1.0, 1.0))], axis=1)
+    stats = M.head_statistics(head, fps)
+    assert stats["mean"][1] == pytest.approx(2.0 + 3.0 * t.mean() / 60.0)
+    assert stats["drift_per_min"][1] == pytest.approx(3.0)
+    assert stats["drift_per_min"][0] == pytest.approx(0.0)
+    assert stats["std"][2] == pytest.approx(1.0) and stats["range"][2] == pytest.approx(2.0)
+    means = M.window_means(head, fps, window_s=2.0)          # two whole windows
+    np.testing.assert_allclose(means[:, 2], [-1.0, 1.0])
+    assert M.window_means(head[:10], fps, window_s=2.0).shape == (1, 3)   # shorter than a window: one mean

@@ -87,3 +87,25 @@ def _print_table(reports, data, split) -> None:
         table.add_row("default" if r.guidance is None else f"{r.guidance:g}",
                       *(f"{summary[k]:.4g}" if k in summary else "-" for k in keys))
     Console().print(table)
+    for r in reports:
+        if "head_mean_turn" in r.summary():
+            Console().print(_head_table(r))
+
+
+def _head_table(report):
+    """Head rotation statistics per axis, each beside the ground truth's (degrees; drift per minute)."""
+    from rich.table import Table
+
+    from difface_usd.evaluation import HEAD_STATS
+    from difface_usd.metrics import HEAD_AXES
+
+    summary = report.summary()
+    label = "default" if report.guidance is None else f"{report.guidance:g}"
+    table = Table(title=f"head rotation, guidance {label} (degrees; GT = ground truth)")
+    table.add_column("axis")
+    for name in HEAD_STATS.values():
+        table.add_column(name, justify="right")
+        table.add_column("GT", justify="right")
+    for axis in HEAD_AXES:
+        table.add_row(axis, *(f"{summary[f'head_{stat}_{axis}{gt}']:+.2f}" for stat in HEAD_STATS for gt in ("", "_gt")))
+    return table

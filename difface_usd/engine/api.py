@@ -15,7 +15,7 @@ from difface_usd.errors import DifaceError, EditError, ModelError, TopologyError
 from .checkpoints import load_model, paths_for, sha256_file
 from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
 from .models import Denoiser
-from .sampling import sample
+from .long_lines import sample_line
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 PARTS = ("face", "head")
@@ -276,10 +276,11 @@ class _Job:
         with torch.inference_mode():
             cond = lm.model.condition(feats, n_frames)
         scheduler = make_scheduler(self.sampler, NoiseSchedule(lm.config["diffusion"]["n_steps"]))
-        x = sample(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
-                   guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
-                   mask=torch.from_numpy(self.mask) if edited else None, style=self.style,
-                   blend_frames=self.blend_s * lm.fps, bounds=lm.bounds, progress=progress)
+        x = sample_line(lm.model, cond, scheduler, steps=self.steps, samples=samples, out_features=lm.out_features,
+                        guidance=self.guidance, generator=torch.Generator().manual_seed(seed), known=known,
+                        mask=torch.from_numpy(self.mask) if edited else None, style=self.style,
+                        blend_frames=self.blend_s * lm.fps, bounds=lm.bounds, progress=progress,
+                        features=feats, config=lm.config)   # windows for long lines: long_lines.py
         out = lm.from_model_space(x, self.template)
         if edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip

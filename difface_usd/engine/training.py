@@ -150,9 +150,22 @@ def prepare_clips(clips: Sequence[Clip], part: str, encoder, norm: dict, styles:
 # batches, masks and losses
 
 def draw_batch(clips: list[PreparedClip], window: int, batch: int, gen: torch.Generator) -> dict:
-    """Random windows (clips shorter than ``window`` set the window for the whole batch)."""
-    window = min(window, min(c.target.shape[0] for c in clips))
-    idx = torch.randint(len(clips), (batch,), generator=gen).tolist()
+    """Random windows of ``window`` frames, or shorter where the data is.
+
+    When every clip holds a window, samples pick clips uniformly. Otherwise the batch's first clip
+    sets its window (``min(window, its length)``) and the other samples come from the clips at
+    least that long. (Taking the shortest clip of the whole set instead trained the first shipped
+    head model on 19-frame windows, 0.6 s, where it was meant to see 288: one one-word reply in the
+    corpus set the window of every batch.)
+    """
+    lengths = torch.tensor([c.target.shape[0] for c in clips])
+    if int(lengths.min()) >= window:
+        idx = torch.randint(len(clips), (batch,), generator=gen).tolist()
+    else:
+        first = int(torch.randint(len(clips), (1,), generator=gen))
+        window = min(window, int(lengths[first]))
+        fits = torch.nonzero(lengths >= window).squeeze(1)
+        idx = [first] + fits[torch.randint(len(fits), (batch - 1,), generator=gen)].tolist()
     parts = {"features": [], "target": [], "weights": [], "style": []}
     for i in idx:
         c = clips[i]

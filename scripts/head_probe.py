@@ -1,0 +1,179 @@
+"""Where the head model's rotation bias comes from, measured (issue 13).
+
+    .venv/bin/python scripts/head_probe.py --data /work/corpus [--model DIR] [--limit 20] [--out FILE.json]
+        [--only splits,gain,trajectory,long] [--long-seconds 60,600]
+
+Prints and writes (``--out``) four measurements:
+
+* ``splits``: per-axis mean / std / range of the generated head rotation (degrees; x nod, y turn,
+  z tilt) beside the ground truth's, on the test and unseen-voice splits, for the model's default
+  sampling and for variants that isolate one candidate cause each: guidance s = 0 and s = 1,
+  DDIM-50 instead of DDPM-500, the training-data box off.
+* ``gain``: the x0 the network predicts from ``a x0 + s eps`` when x0 is a constant offset ``c`` on
+  one axis (no audio). A denoiser that holds a level returns ``c`` at low noise; a gain above 1 is
+  a loop that every ancestral step feeds.
+* ``trajectory``: mean (normalised units) of x_t and of the predicted x0 along a DDPM-500 chain.
+* ``long``: per-minute mean rotation on lines of test-split speech joined to ``--long-seconds``.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+
+import numpy as np
+import torch
+
+from difface_usd import metrics
+from difface_usd.atomic import write_text
+from difface_usd.datasets import open_dataset
+
+VARIANTS = {   # name -> synthesize() options (None: the model's default) and whether the box is on
+    "default": ({}, True),
+    "s=0": ({"guidance": 0.0}, True),
+    "s=1": ({"guidance": 1.0}, True),
+    "ddim-50": ({"sampler": "ddim", "steps": 50}, True),
+    "no box": ({}, False),
+}
+
+
+def pooled(tracks: list[np.ndarray], fps: float) -> dict:
+    """Per axis: the mean over clips of each clip's mean, std and range (degrees), and of its drift
+    (degrees per minute); ``first`` = the mean first frame."""
+    stats = [metrics.head_statistics(t, fps) for t in tracks]
+    out = {k: np.mean([s[k] for s in stats], axis=0).round(2).tolist() for k in stats[0]}
+    out["first"] = [round(float(v), 2) for v in np.degrees(np.mean([t[0] for t in tracks], axis=0, dtype=np.float64))]
+    return out
+
+
+def split_stats(models, data: str, split: str, limit: int, variants: list[str]) -> dict:
+    from difface_usd.engine.api import Models, synthesize
+
+    dataset = open_dataset(data, split=split)
+    n = min(limit, len(dataset))
+    clips = [dataset[i] for i in range(n)]
+    fps = models.head.fps
+    out = {"clips": n, "ground_truth": pooled([c.head.astype(np.float64) for c in clips], fps)}
+    for name in variants:
+        options, box = VARIANTS[name]
+        head = models.head if box else dataclasses.replace(models.head, bounds=None)
+        chosen = Models(head=head, source=models.source)
+        tracks = [synthesize((c.audio, c.sample_rate), model=chosen, seed=i, parts=("head",), **options).head[0]
+                  for i, c in enumerate(clips)]
+        out[name] = pooled(tracks, fps)
+        print(split, name, out[name], flush=True)
+    return out
+
+
+@torch.inference_mode()
+def offset_gain(head, axis: int = 1, frames: int = 150, samples: int = 16) -> dict:
+    from difface_usd.engine.diffusion import NoiseSchedule
+
+    schedule = NoiseSchedule(head.config["diffusion"]["n_steps"])
+    cond = head.model.condition(None, frames).batched(samples)
+    gen = torch.Generator().manual_seed(1)
+    rows = {}
+    for t in (450, 300, 200, 100, 50, 20):
+        a, s = (float(v[0]) for v in schedule.q_coefficients(np.array([t])))
+        row = {}
+        for c in (0.0, 1.0, 2.0, 4.0):
+            x0 = torch.zeros(samples, frames, 3)
+            x0[..., axis] = c
+            x_t = a * x0 + s * torch.randn(x0.shape, generator=gen)
+            row[f"{c:g}"] = round(float(head.model(x_t, torch.tensor([t]), cond)[..., axis].mean()), 3)
+        rows[str(t)] = row
+    return {"axis": axis, "frames": frames, "samples": samples, "x0_hat_mean_by_t_and_offset": rows}
+
+
+@torch.inference_mode()
+def trajectory(head, frames: int = 150, samples: int = 8) -> list[dict]:
+    from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler
+    from difface_usd.engine.sampling import DataSpaceState, draw_noise, guided_features
+
+    gen = torch.Generator().manual_seed(0)
+    cond = head.model.condition(None, frames)
+    state = DataSpaceState(head.model, draw_noise(torch.empty(samples, frames, 3), gen), None, None, gen,
+                           None, head.bounds)
+    plan = make_scheduler("ddpm", NoiseSchedule(head.config["diffusion"]["n_steps"])).set_timesteps(500)
+    rows = []
+    for i, step in enumerate(plan):
+        h = guided_features(head.model, state.frame_features(torch.tensor([step.t])), cond, 0.0, None)
+        if i % 50 == 0 or i == len(plan) - 1:
+            x0 = head.model.decode_frames(h)
+            rows.append({"t": step.t, "x_t_mean": _rounded(state.x.mean((0, 1))),
+                         "x0_hat_mean": _rounded(x0.mean((0, 1)))})
+        state.step(h, step)
+    return rows
+
+
+def _rounded(values: torch.Tensor) -> list[float]:
+    return [round(float(v), 3) for v in values]
+
+
+def joined_speech(data: str, seconds: float) -> tuple[np.ndarray, int]:
+    """Test-split clips joined end to end (repeating the split when needed) to ``seconds``."""
+    dataset = open_dataset(data, split="test")
+    parts, total, i = [], 0, 0
+    sr = dataset[0].sample_rate
+    while total < seconds * sr:
+        clip = dataset[i % len(dataset)]
+        parts.append(clip.audio)
+        total += len(clip.audio)
+        i += 1
+    return np.concatenate(parts)[: int(seconds * sr)], sr
+
+
+def long_lines(models, data: str, seconds: list[float], options: dict) -> dict:
+    from difface_usd.engine.api import synthesize
+
+    out = {}
+    for sec in seconds:
+        audio = joined_speech(data, sec)
+        head = synthesize(audio, model=models, seed=0, parts=("head",), **options).head[0]
+        minutes = metrics.window_means(head, models.head.fps, 60.0 if sec >= 120 else 15.0)
+        out[f"{sec:g}"] = {**{k: np.round(v, 2).tolist() for k, v in metrics.head_statistics(head, models.head.fps).items()},
+                           "window_s": 60.0 if sec >= 120 else 15.0,
+                           "window_means": minutes.round(2).tolist(),
+                           "window_mean_spread": np.ptp(minutes, 0).round(2).tolist()}
+        print(f"long {sec:g}s", out[f"{sec:g}"], flush=True)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--model", default=None, help="model folder with head.* (default: the shipped models)")
+    ap.add_argument("--limit", type=int, default=20, help="clips per split")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--only", default="splits,gain,trajectory,long")
+    ap.add_argument("--long-seconds", default="60,600")
+    ap.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+
+    from difface_usd.engine.api import load_models
+
+    models = load_models(args.model)
+    only = set(args.only.split(","))
+    result = {"command": "python scripts/head_probe.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "head_sha256": models.head.sha256}
+    if "gain" in only:
+        result["gain"] = offset_gain(models.head)
+        print("gain", json.dumps(result["gain"]), flush=True)
+    if "trajectory" in only:
+        result["trajectory"] = trajectory(models.head)
+        print("trajectory", json.dumps(result["trajectory"]), flush=True)
+    if "splits" in only:
+        result["splits"] = {split: split_stats(models, args.data, split, args.limit, args.variants.split(","))
+                            for split in ("test", "unseen_voice")}
+    if "long" in only:
+        result["long"] = long_lines(models, args.data, [float(s) for s in args.long_seconds.split(",")], {})
+    if args.out:
+        write_text(args.out, json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
