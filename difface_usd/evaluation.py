@@ -193,3 +193,33 @@ def guidance_sweep(model, dataset: MotionDataset, scales: Sequence[float], **opt
 
     models = load_models(model)
     return [evaluate(models, dataset, guidance=float(s), **options) for s in scales]
+
+
+def joined_speech(dataset: MotionDataset, seconds: float) -> tuple[np.ndarray, int]:
+    """The dataset's clips' audio joined end to end (the split repeated when it is too short) and cut
+    to ``seconds``: a long line of speech for the long-line checks."""
+    parts, total, i = [], 0, 0
+    sample_rate = dataset[0].sample_rate
+    while total < seconds * sample_rate:
+        clip = dataset[i % len(dataset)]
+        if clip.sample_rate != sample_rate:
+            raise DatasetError(f"clip {clip.id}: {clip.sample_rate} Hz, the first clip {sample_rate} Hz")
+        parts.append(clip.audio)
+        total += len(clip.audio)
+        i += 1
+    return np.concatenate(parts)[: int(seconds * sample_rate)], sample_rate
+
+
+def long_line_head(model, dataset: MotionDataset, seconds: float, *, seed: int = 0,
+                   window_s: float = 60.0, **options) -> dict:
+    """Head statistics of one long line (``joined_speech``) and the mean of each ``window_s``
+    window (the per-minute means a long line must hold); ``options`` go to ``synthesize``."""
+    from difface_usd.engine.api import synthesize
+
+    audio = joined_speech(dataset, seconds)
+    result = synthesize(audio, model=model, seed=seed, parts=("head",), **options)
+    head = result.head[0]
+    means = metrics.window_means(head, result.fps, window_s)
+    return {"seconds": seconds, "window_s": window_s,
+            **{k: np.round(v, 2).tolist() for k, v in metrics.head_statistics(head, result.fps).items()},
+            "window_means": means.round(2).tolist(), "window_mean_spread": np.ptp(means, 0).round(2).tolist()}

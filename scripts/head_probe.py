@@ -25,7 +25,7 @@ import sys
 import numpy as np
 import torch
 
-from difface_usd import metrics
+from difface_usd import evaluation, metrics
 from difface_usd.atomic import write_text
 from difface_usd.datasets import open_dataset
 
@@ -111,31 +111,12 @@ def _rounded(values: torch.Tensor) -> list[float]:
     return [round(float(v), 3) for v in values]
 
 
-def joined_speech(data: str, seconds: float) -> tuple[np.ndarray, int]:
-    """Test-split clips joined end to end (repeating the split when needed) to ``seconds``."""
-    dataset = open_dataset(data, split="test")
-    parts, total, i = [], 0, 0
-    sr = dataset[0].sample_rate
-    while total < seconds * sr:
-        clip = dataset[i % len(dataset)]
-        parts.append(clip.audio)
-        total += len(clip.audio)
-        i += 1
-    return np.concatenate(parts)[: int(seconds * sr)], sr
-
-
-def long_lines(models, data: str, seconds: list[float], options: dict) -> dict:
-    from difface_usd.engine.api import synthesize
-
+def long_lines(models, data: str, seconds: list[float]) -> dict:
+    """Per-window means of lines of test-split speech (60 s windows from 2 minutes on, else 15 s)."""
+    test = open_dataset(data, split="test")
     out = {}
     for sec in seconds:
-        audio = joined_speech(data, sec)
-        head = synthesize(audio, model=models, seed=0, parts=("head",), **options).head[0]
-        minutes = metrics.window_means(head, models.head.fps, 60.0 if sec >= 120 else 15.0)
-        out[f"{sec:g}"] = {**{k: np.round(v, 2).tolist() for k, v in metrics.head_statistics(head, models.head.fps).items()},
-                           "window_s": 60.0 if sec >= 120 else 15.0,
-                           "window_means": minutes.round(2).tolist(),
-                           "window_mean_spread": np.ptp(minutes, 0).round(2).tolist()}
+        out[f"{sec:g}"] = evaluation.long_line_head(models, test, sec, window_s=60.0 if sec >= 120 else 15.0)
         print(f"long {sec:g}s", out[f"{sec:g}"], flush=True)
     return out
 
@@ -168,7 +149,7 @@ def main(argv=None) -> int:
         result["splits"] = {split: split_stats(models, args.data, split, args.limit, args.variants.split(","))
                             for split in ("test", "unseen_voice")}
     if "long" in only:
-        result["long"] = long_lines(models, args.data, [float(s) for s in args.long_seconds.split(",")], {})
+        result["long"] = long_lines(models, args.data, [float(s) for s in args.long_seconds.split(",")])
     if args.out:
         write_text(args.out, json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

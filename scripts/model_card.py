@@ -23,6 +23,11 @@ from difface_usd.atomic import write_text
 from difface_usd.datasets import open_dataset
 
 
+PAPER_GUIDANCE = 0.5   # the paper's default scale, measured at its sampler (DDPM, 500 steps)
+SECTIONS = ("sweeps", "paper_setting", "default_setting", "style_ambiguity_floor", "head_edits",
+            "head_statistics", "long_lines")
+
+
 def sweep(models, data: str, split: str, scales, samples: int, steps: int, sampler: str, limit: int | None):
     dataset = open_dataset(data, split=split)
     t0 = time.perf_counter()
@@ -31,6 +36,46 @@ def sweep(models, data: str, split: str, scales, samples: int, steps: int, sampl
     return {"split": split, "clips": min(len(dataset), limit or len(dataset)), "samples": samples,
             "sampler": sampler, "steps": steps, "seconds": round(time.perf_counter() - t0, 1),
             "rows": [{"guidance": r.guidance, **r.summary()} for r in reports]}
+
+
+def default_setting(models, data: str, split: str, scales, limit: int | None):
+    """The face at its own default sampler and steps (the shipped setting) for each scale: open-vowel
+    and bilabial rates and Lip-Sync, one sample per clip."""
+    from difface_usd.engine.api import Models
+
+    face = models.face
+    dataset = open_dataset(data, split=split)
+    t0 = time.perf_counter()
+    reports = evaluation.guidance_sweep(Models(face=face, source=models.source), dataset, scales, samples=1, limit=limit)
+    return {"split": split, "clips": min(len(dataset), limit or len(dataset)), "samples": 1,
+            "sampler": face.config["defaults"]["sampler"], "steps": face.config["defaults"]["steps"],
+            "default_guidance": face.config["defaults"]["guidance"], "seconds": round(time.perf_counter() - t0, 1),
+            "rows": [{"guidance": r.guidance, **r.summary()} for r in reports]}
+
+
+def head_statistics(models, data: str, split: str, limit: int | None):
+    """Head rotation statistics per axis at the head model's defaults, beside the ground truth's
+    (``evaluation.HEAD_METRICS``), and beat alignment."""
+    from difface_usd.engine.api import Models
+
+    dataset = open_dataset(data, split=split)
+    t0 = time.perf_counter()
+    report = evaluation.evaluate(Models(head=models.head, source=models.source), dataset, limit=limit)
+    summary = report.summary()
+    keys = [*evaluation.HEAD_METRICS, "ba", "ba_gt"]
+    return {"split": split, "clips": len(report.clips), "seconds": round(time.perf_counter() - t0, 1),
+            **{k: round(summary[k], 3) for k in keys if k in summary}}
+
+
+def long_lines(models, data: str, seconds) -> dict:
+    """Head statistics of test-split speech joined into one line, and its per-minute means."""
+    dataset = open_dataset(data, split="test")
+    out = {}
+    for sec in seconds:
+        t0 = time.perf_counter()
+        out[f"{sec:g}"] = {**evaluation.long_line_head(models, dataset, sec, window_s=60.0 if sec >= 120 else 15.0),
+                           "seconds_to_run": round(time.perf_counter() - t0, 1)}
+    return out
 
 
 def seam_figures(head: np.ndarray, mask: np.ndarray) -> dict:
@@ -132,6 +177,34 @@ def sweep_svg(sweeps: list[dict], path: Path) -> None:
     write_text(path, "\n".join(parts) + "\n")
 
 
+def measure(models, args, only: set[str], scales: list[float]) -> dict:
+    """The sections named in ``only``, each measured on the test and unseen-voice splits."""
+    splits = ("test", "unseen_voice")
+    result = {}
+    if "sweeps" in only:
+        result["sweeps"] = [sweep(models, args.data, split, scales, args.samples, args.steps, "ddim", args.limit)
+                            for split in splits]
+    if "paper_setting" in only:
+        result["paper_setting"] = [sweep(models, args.data, split, sorted({PAPER_GUIDANCE, 1.0}), 2, 500, "ddpm",
+                                         args.paper_limit) for split in splits]
+    if "default_setting" in only:
+        default_scales = [float(s) for s in args.default_scales.split(",")]
+        result["default_setting"] = [default_setting(models, args.data, split, default_scales, args.limit)
+                                     for split in splits]
+    if "style_ambiguity_floor" in only:
+        from difface_usd.corpus.stats import style_ambiguity
+
+        result["style_ambiguity_floor"] = {split: style_ambiguity(args.data, split) for split in splits}
+    if "head_edits" in only:
+        result["head_edits"] = {split: head_edit_accuracy(models, args.data, split, args.head_limit, None, None)
+                                for split in splits}
+    if "head_statistics" in only:
+        result["head_statistics"] = [head_statistics(models, args.data, split, args.limit) for split in splits]
+    if "long_lines" in only:
+        result["long_lines"] = long_lines(models, args.data, [float(s) for s in args.long_seconds.split(",")])
+    return result
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="corpus folder (difface corpus build)")
@@ -143,6 +216,12 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="clips per split (default: all)")
     ap.add_argument("--paper-limit", type=int, default=8, help="clips for the 500-step ancestral row")
     ap.add_argument("--head-limit", type=int, default=12)
+    ap.add_argument("--default-scales", default="0.5,0.7,0.8,1.0",
+                    help="scales for the face at its default sampler (open vowels, closures)")
+    ap.add_argument("--long-seconds", default="60,600", help="lengths of the long-line head check")
+    ap.add_argument("--only", default=",".join(SECTIONS), help="sections to measure: " + ", ".join(SECTIONS))
+    ap.add_argument("--update", action="store_true",
+                    help="keep the other sections of an existing <out>.json (each records its own settings)")
     args = ap.parse_args(argv)
 
     from difface_usd.engine.api import load_models
@@ -152,21 +231,23 @@ def main(argv=None) -> int:
     result = {"model": {p: {"path": str(models.get(p).path), "sha256": models.get(p).sha256,
                             "training": models.get(p).config.get("training", {})} for p in ("face", "head")},
               "command": "python scripts/model_card.py " + " ".join(argv if argv is not None else sys.argv[1:])}
-    result["sweeps"] = [sweep(models, args.data, split, scales, args.samples, args.steps, "ddim", args.limit)
-                        for split in ("test", "unseen_voice")]
-    paper_s = float(models.face.config["defaults"]["guidance"])
-    result["paper_setting"] = [sweep(models, args.data, split, sorted({paper_s, 1.0}), 2, 500, "ddpm", args.paper_limit)
-                               for split in ("test", "unseen_voice")]
-    from difface_usd.corpus.stats import style_ambiguity
-
-    result["style_ambiguity_floor"] = {split: style_ambiguity(args.data, split) for split in ("test", "unseen_voice")}
-    result["head_edits"] = {split: head_edit_accuracy(models, args.data, split, args.head_limit, None, None)
-                            for split in ("test", "unseen_voice")}
-
+    only = set(args.only.split(","))
+    if only - set(SECTIONS):
+        ap.error(f"unknown sections {sorted(only - set(SECTIONS))}; choose from {', '.join(SECTIONS)}")
+    result.update(measure(models, args, only, scales))
+    result["commands"] = {k: result["command"] for k in only}           # which run measured each section
+    result["section_models"] = {k: {p: models.get(p).sha256 for p in ("face", "head")} for k in only}
     out = Path(args.out)
+    json_path = out.with_name(out.name + ".json")
+    if args.update and json_path.is_file():   # read at the end: runs of other sections may have written it
+        previous = json.loads(json_path.read_text())
+        result = {**previous, **result,
+                  "commands": {**previous.get("commands", {}), **result["commands"]},
+                  "section_models": {**previous.get("section_models", {}), **result["section_models"]}}
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_text(out.with_name(out.name + ".json"), json.dumps(result, indent=2) + "\n")
-    sweep_svg(result["sweeps"], out.with_name(out.name + "_sweep.svg"))
+    write_text(json_path, json.dumps(result, indent=2) + "\n")
+    if "sweeps" in only:
+        sweep_svg(result["sweeps"], out.with_name(out.name + "_sweep.svg"))
     print(json.dumps(result, indent=2))
     return 0
 
