@@ -1,7 +1,7 @@
 """Where the head model's rotation bias comes from, measured (issue 13).
 
     .venv/bin/python scripts/head_probe.py --data /work/corpus [--model DIR] [--limit 20] [--out FILE.json]
-        [--only splits,gain,trajectory,long] [--long-seconds 60,600]
+        [--only splits,gain,trajectory,long,actors] [--long-seconds 60,600]
 
 Prints and writes (``--out``) four measurements:
 
@@ -14,6 +14,7 @@ Prints and writes (``--out``) four measurements:
   a loop that every ancestral step feeds.
 * ``trajectory``: mean (normalised units) of x_t and of the predicted x0 along a DDPM-500 chain.
 * ``long``: per-minute mean rotation on lines of test-split speech joined to ``--long-seconds``.
+* ``actors`` (only when asked for): the ground truth's per-axis std of each actor.
 """
 from __future__ import annotations
 
@@ -107,6 +108,18 @@ def trajectory(head, frames: int = 150, samples: int = 8) -> list[dict]:
     return rows
 
 
+def actor_spread(data: str) -> dict:
+    """Ground truth only: per actor (and split) the mean over its clips of each clip's per-axis std
+    (degrees). How much head motion an actor makes is part of its style, which the audio does not carry."""
+    dataset = open_dataset(data, split="all")
+    per_actor: dict[str, list] = {}
+    for i in range(len(dataset)):
+        clip = dataset[i]
+        key = f"{clip.meta['split']}/{clip.subject}"
+        per_actor.setdefault(key, []).append(metrics.head_statistics(clip.head, clip.fps)["std"])
+    return {k: [round(float(v), 2) for v in np.mean(stds, axis=0)] for k, stds in sorted(per_actor.items())}
+
+
 def _rounded(values: torch.Tensor) -> list[float]:
     return [round(float(v), 3) for v in values]
 
@@ -145,6 +158,9 @@ def main(argv=None) -> int:
     if "trajectory" in only:
         result["trajectory"] = trajectory(models.head)
         print("trajectory", json.dumps(result["trajectory"]), flush=True)
+    if "actors" in only:
+        result["actors"] = actor_spread(args.data)
+        print("actors", json.dumps(result["actors"]), flush=True)
     if "splits" in only:
         result["splits"] = {split: split_stats(models, args.data, split, args.limit, args.variants.split(","))
                             for split in ("test", "unseen_voice")}

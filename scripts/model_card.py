@@ -178,8 +178,8 @@ def sweep_svg(sweeps: list[dict], path: Path) -> None:
 
 
 def measure(models, args, only: set[str], scales: list[float]) -> dict:
-    """The sections named in ``only``, each measured on the test and unseen-voice splits."""
-    splits = ("test", "unseen_voice")
+    """The sections named in ``only``, each measured on ``--splits`` (default: test and unseen voice)."""
+    splits = args.splits.split(",")
     result = {}
     if "sweeps" in only:
         result["sweeps"] = [sweep(models, args.data, split, scales, args.samples, args.steps, "ddim", args.limit)
@@ -219,6 +219,7 @@ def main(argv=None) -> int:
     ap.add_argument("--default-scales", default="0.5,0.7,0.8,1.0",
                     help="scales for the face at its default sampler (open vowels, closures)")
     ap.add_argument("--long-seconds", default="60,600", help="lengths of the long-line head check")
+    ap.add_argument("--splits", default="test,unseen_voice", help="splits to measure each section on")
     ap.add_argument("--only", default=",".join(SECTIONS), help="sections to measure: " + ", ".join(SECTIONS))
     ap.add_argument("--update", action="store_true",
                     help="keep the other sections of an existing <out>.json (each records its own settings)")

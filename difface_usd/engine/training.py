@@ -290,6 +290,12 @@ def _extent(rows) -> tuple[torch.Tensor, torch.Tensor]:
     return low, high
 
 
+def _windowing(cfg: TrainConfig) -> dict:
+    """Head models sample long lines in windows of their training window, a quarter of it carried
+    over (inside the known-prefix lengths of the extrapolation masks): ``engine/long_lines.py``."""
+    return {"window": cfg.window, "overlap": cfg.window // 4} if cfg.part == "head" else {}
+
+
 def _add_style(model: Denoiser) -> int:
     """Grow the style table by one row (initialised to the mean style) and return its index."""
     width = model.channels[0]
@@ -364,7 +370,7 @@ def train(clips: Sequence[Clip], out_dir: str | Path, cfg: TrainConfig, *,
             "normalisation": norm, "styles": styles,
             "diffusion": {"n_steps": cfg.diffusion_steps, "schedule": "linear", "prediction": "x0"},
             "defaults": {"sampler": cfg.sampler, "steps": min(cfg.sample_steps, cfg.diffusion_steps),
-                         "guidance": cfg.guidance},
+                         "guidance": cfg.guidance, **_windowing(cfg)},
             "training": {**{k: v for k, v in asdict(cfg).items() if k not in ("encoder", "encoder_config")},
                          "completed_steps": step, "val_loss": val_loss,
                          "train_clips": len(train_data), "val_clips": len(val_data),
