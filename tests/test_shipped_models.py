@@ -56,3 +56,14 @@ def test_lips_close_on_bilabials_and_open_on_vowels(takes):
         mid = lambda labels: [aperture[min(len(aperture) - 1, int((s + e) / 2 * takes.fps))]
                               for lab, s, e in phones if lab.lower().rstrip("012") in labels]
         assert np.median(mid(OPEN_VOWELS)) > 2 * np.median(mid({"p", "b", "m"}))
+
+
+def test_head_looks_at_the_camera_on_the_demo_line():
+    """Issue 13: the first shipped head model turned every demo take 7-9 degrees to one side (it was
+    trained on 19-frame windows). At the head model's defaults each take's mean turn is now within
+    2 degrees of straight ahead, and the model samples long lines in windows."""
+    config = json.loads((MODELS / "head.json").read_text())
+    assert config["training"]["window"] == 288 and config["defaults"]["window"] == 288
+    takes = difface_usd.synthesize(str(LINE), seed=0, samples=3, parts=("head",))
+    turn = np.degrees(takes.head[..., 1]).mean(axis=1)
+    assert np.all(np.abs(turn) < 2.0), turn
