@@ -78,15 +78,7 @@ def bilabial_closure_rate(vertices: np.ndarray, upper: Sequence[int], lower: Seq
     """
     aperture = lip_aperture(vertices, upper, lower)
     threshold = ratio * aperture.max()
-    times = np.arange(len(aperture)) / fps
-    hits = total = 0
-    for label, start, end in phonemes:
-        if label.lower().rstrip("012") not in BILABIALS:
-            continue
-        total += 1
-        near = (times >= start - tolerance_s) & (times <= end + tolerance_s)
-        hits += bool(near.any() and aperture[near].min() < threshold)
-    return hits / total if total else float("nan")
+    return _phoneme_hit_rate(aperture, phonemes, BILABIALS, fps, tolerance_s, lambda near: near.min() < threshold)
 
 
 def open_vowel_rate(vertices: np.ndarray, upper: Sequence[int], lower: Sequence[int],
@@ -98,14 +90,21 @@ def open_vowel_rate(vertices: np.ndarray, upper: Sequence[int], lower: Sequence[
     clip has no open vowel."""
     aperture = lip_aperture(vertices, upper, lower)
     threshold = aperture.min() + ratio * (aperture.max() - aperture.min())
+    return _phoneme_hit_rate(aperture, phonemes, OPEN_VOWELS, fps, tolerance_s, lambda near: near.max() >= threshold)
+
+
+def _phoneme_hit_rate(aperture: np.ndarray, phonemes, labels: frozenset, fps: float, tolerance_s: float,
+                      hit) -> float:
+    """Share of the phonemes with a label in ``labels`` (lower-cased, stress digits stripped) for
+    which ``hit(apertures within the phoneme widened by tolerance_s)`` holds; nan when there are none."""
     times = np.arange(len(aperture)) / fps
     hits = total = 0
     for label, start, end in phonemes:
-        if label.lower().rstrip("012") not in OPEN_VOWELS:
+        if label.lower().rstrip("012") not in labels:
             continue
         total += 1
         near = (times >= start - tolerance_s) & (times <= end + tolerance_s)
-        hits += bool(near.any() and aperture[near].max() >= threshold)
+        hits += bool(near.any() and hit(aperture[near]))
     return hits / total if total else float("nan")
 
 
