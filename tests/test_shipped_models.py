@@ -32,6 +32,8 @@ def test_models_are_safetensors_within_20_mb():
         config = json.loads((MODELS / f"{part}.json").read_text())
         assert config["part"] == part and config["fps"] == 30.0
     face = json.loads((MODELS / "face.json").read_text())
+    # s = 0.8, not the paper's 0.5: on the unseen voice at DDPM-500, 0.5 under-opens vowels (model card)
+    assert face["defaults"] == {"sampler": "ddpm", "steps": 500, "guidance": 0.8}
     assert face["template_sha256"] == default_head().sha256 or face["n_vertices"] == len(default_head().points)
 
 
