@@ -15,6 +15,7 @@ Prints and writes (``--out``) four measurements:
 * ``trajectory``: mean (normalised units) of x_t and of the predicted x0 along a DDPM-500 chain.
 * ``long``: per-minute mean rotation on lines of test-split speech joined to ``--long-seconds``.
 * ``actors`` (only when asked for): the ground truth's per-axis std of each actor.
+* ``pieces`` (only when asked for): each 15 s piece of the 60 s line sampled on its own.
 """
 from __future__ import annotations
 
@@ -120,6 +121,22 @@ def actor_spread(data: str) -> dict:
     return {k: [round(float(v), 2) for v in np.mean(stds, axis=0)] for k, stds in sorted(per_actor.items())}
 
 
+def pieces_alone(models, data: str, seconds: float = 60.0, piece_s: float = 15.0) -> list[dict]:
+    """Each ``piece_s`` piece of the joined ``seconds`` test line sampled alone: per-axis mean and std
+    (degrees), to compare with the same piece's window mean inside the long line (``long``)."""
+    from difface_usd.engine.api import synthesize
+
+    audio, sr = evaluation.joined_speech(open_dataset(data, split="test"), seconds)
+    rows = []
+    for start in np.arange(0.0, seconds, piece_s):
+        piece = audio[int(start * sr): int((start + piece_s) * sr)]
+        head = np.degrees(synthesize((piece, sr), model=models, seed=0, parts=("head",)).head[0].astype(np.float64))
+        rows.append({"start_s": float(start), "mean": [round(float(v), 2) for v in head.mean(0)],
+                     "std": [round(float(v), 2) for v in head.std(0)]})
+        print("piece", rows[-1], flush=True)
+    return rows
+
+
 def _rounded(values: torch.Tensor) -> list[float]:
     return [round(float(v), 3) for v in values]
 
@@ -164,6 +181,8 @@ def main(argv=None) -> int:
     if "splits" in only:
         result["splits"] = {split: split_stats(models, args.data, split, args.limit, args.variants.split(","))
                             for split in ("test", "unseen_voice")}
+    if "pieces" in only:
+        result["pieces"] = pieces_alone(models, args.data)
     if "long" in only:
         result["long"] = long_lines(models, args.data, [float(s) for s in args.long_seconds.split(",")])
     if args.out:
