@@ -4,9 +4,12 @@
 
 Writes ``<out>.json`` (every figure, with the settings that produced it) and ``<out>_sweep.svg``
 (Lip-Sync and Div^L against the guidance scale, like the paper's Fig. 8), and prints the tables.
-Figures: the guidance sweep on the test split and on the held-out TTS voice, rows at the paper's
-sampling setting (ancestral, 500 steps, the model's default s and s = 1), head keyframe /
-in-between edit accuracy and seams, and the corpus' style-ambiguity Lip-Sync floor.
+Sections (``--only``; ``--update`` keeps the others of an existing JSON): the guidance sweep on the
+test split and on the held-out TTS voice (``sweeps``), rows at the paper's sampling setting
+(ancestral, 500 steps, s = 0.5 and s = 1: ``paper_setting``), the face at its own default sampler
+for a few scales (``default_setting``: open vowels and closures), the corpus' style-ambiguity
+Lip-Sync floor, head keyframe / in-between edit accuracy and seams (``head_edits``), head rotation
+statistics beside the ground truth (``head_statistics``) and long lines (``long_lines``).
 """
 from __future__ import annotations
 
