@@ -162,3 +162,20 @@ def test_wav2vec2_from_local_folder(tmp_path):
     from difface_usd.errors import ModelError
     with pytest.raises(ModelError, match="missing-folder"):
         get_encoder("wav2vec2", model_path=str(tmp_path / "missing-folder"))
+
+
+def test_whisper_speech_windows_pad_like_short_clips(whisper):
+    """speech_s: each window holds that much audio and is zero-padded to 30 s, as a short clip is;
+    audio no longer than speech_s is encoded exactly as before."""
+    padded = get_encoder("whisper-tiny.en", window_s=30.0, hop_s=10.0, speech_s=12.0)
+    assert padded.config() == {"window_s": 30.0, "hop_s": 10.0, "speech_s": 12.0}
+    sr = 16000
+    short = babble(sr, 8.0, seed=3)
+    assert torch.equal(padded.features_50hz(short, sr), whisper.features_50hz(short, sr))
+    x = babble(sr, 25.0, seed=4)                     # windows of 12 s at 0, 10 and 13 s
+    feats = padded.features_50hz(x, sr)
+    assert feats.shape == (1250, 384) and torch.isfinite(feats).all()
+    alone = padded.features_50hz(x[: 12 * sr], sr)   # the first window, encoded as a 12 s clip
+    torch.testing.assert_close(feats[:500], alone[:500], atol=1e-5, rtol=0)   # before the first fade
+    with pytest.raises(ValueError):
+        get_encoder("whisper-tiny.en", hop_s=12.0, speech_s=12.0)

@@ -150,11 +150,17 @@ class WhisperTinyEnEncoder:
     feature_dim = 384
 
     def __init__(self, model_path: str | None = None, window_s: float = WINDOW_S, hop_s: float = 25.0,
-                 batch: int = 4):
-        if not 0 < hop_s < window_s <= WINDOW_S:
-            raise ValueError(f"need 0 < hop_s < window_s <= {WINDOW_S}, got hop {hop_s}, window {window_s}")
+                 batch: int = 4, speech_s: float | None = None):
+        if not 0 < hop_s < (speech_s or window_s) <= window_s <= WINDOW_S:
+            raise ValueError(f"need 0 < hop_s < speech_s <= window_s <= {WINDOW_S}, got hop {hop_s}, "
+                             f"speech {speech_s}, window {window_s}")
         self.model_path = str(model_path) if model_path else None
         self.window_s, self.hop_s, self.batch = float(window_s), float(hop_s), int(batch)
+        # speech_s: seconds of audio per window, the rest zero-padded as a short clip is. A window
+        # full of speech gives features no training clip (<= 13 s, padded to 30 s) had: on a
+        # 60 s line the head model nodded up to +10 degrees where the same speech in 15 s pieces
+        # nodded about 0 (docs/model_card.md, long lines). None: every window is all audio.
+        self.speech_s = None if speech_s is None else float(speech_s)
 
     @property
     def network(self) -> WhisperAudioEncoder:
@@ -163,6 +169,8 @@ class WhisperTinyEnEncoder:
     def features_50hz(self, samples: np.ndarray, sample_rate: int) -> torch.Tensor:
         """Whisper features ``[ceil(duration * 50), 384]`` of the whole clip, windowed and cross-faded."""
         x16 = resample(samples, sample_rate, WHISPER_SR)
+        if self.speech_s is not None and len(x16) > self.speech_s * WHISPER_SR:
+            return self._padded_windows(x16)
         # window, hop and clip length in even numbers of mel frames, so that every window's stride-2
         # conv lands on the clip's 50 Hz grid (an odd start would shift that window by 10 ms)
         win_mel, hop_mel = 2 * round(self.window_s * FEATURE_RATE), 2 * round(self.hop_s * FEATURE_RATE)
@@ -180,6 +188,23 @@ class WhisperTinyEnEncoder:
         features = crossfade(chunks, [s // 2 for s in starts], total, fade)
         return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
 
+    def _padded_windows(self, x16: np.ndarray) -> torch.Tensor:
+        """Windows of ``speech_s`` of audio every ``hop_s``, each zero-padded to ``window_s`` before
+        its log-mel (as a short clip is), encoded, cut to its audio and cross-faded."""
+        speech_mel, hop_mel = 2 * round(self.speech_s * FEATURE_RATE), 2 * round(self.hop_s * FEATURE_RATE)
+        pad_to = 2 * round(self.window_s * FEATURE_RATE) * WHISPER_HOP
+        n_mel = 2 * math.ceil(len(x16) / (2 * WHISPER_HOP))
+        starts = plan_windows(n_mel, speech_mel, hop_mel)
+        mels = [torch.from_numpy(whisper_log_mel(x16[s * WHISPER_HOP:(s + speech_mel) * WHISPER_HOP], pad_to=pad_to))
+                for s in starts]
+        net = self.network
+        chunks = []
+        with torch.inference_mode():
+            for i in range(0, len(mels), self.batch):
+                chunks.extend(f[: speech_mel // 2] for f in net(torch.stack(mels[i:i + self.batch])).unbind(0))
+        features = crossfade(chunks, [s // 2 for s in starts], n_mel // 2, (speech_mel - hop_mel) // 2)
+        return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
+
     def encode(self, samples: np.ndarray, sample_rate: int, n_frames: int) -> torch.Tensor:
         features = self.features_50hz(samples, sample_rate)
         return resample_to_frames(features, FEATURE_RATE, len(samples) / sample_rate, n_frames)
@@ -188,6 +213,8 @@ class WhisperTinyEnEncoder:
         # the packaged weights are named by nothing (checkpoints stay portable across machines);
         # other weights are named by their path, which also keeps their cache entries apart
         cfg = {"window_s": self.window_s, "hop_s": self.hop_s}
+        if self.speech_s is not None:
+            cfg["speech_s"] = self.speech_s
         if self.model_path:
             cfg["model_path"] = self.model_path
         return cfg
