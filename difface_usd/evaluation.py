@@ -23,11 +23,18 @@ METRICS = {
     "lip_sync_mm": ("Lip-Sync (DTW)", "mm"),
     "lve_mm": ("LVE (max L2)", "mm"),
     "closure_rate": ("Bilabial closure", "fraction"),
+    "open_vowel_rate": ("Open vowels", "fraction"),
     "div_l_mm": ("Div^L", "mm"),
     "ba": ("BA", "0..1"),
     "ba_gt": ("BA of ground truth", "0..1"),
     "div_h_deg": ("Div^H", "degrees"),
 }
+# head rotation statistics (metrics.head_statistics), each beside the ground truth's:
+# "head_<stat>_<axis>" and "head_<stat>_<axis>_gt", degrees (drift: degrees per minute)
+HEAD_STATS = {"mean": "mean", "std": "std", "range": "range", "drift_per_min": "drift/min"}
+HEAD_METRICS = {f"head_{stat}_{axis}{gt}": (f"{label} {axis}{' (GT)' if gt else ''}",
+                                            "deg/min" if stat == "drift_per_min" else "degrees")
+                for stat, label in HEAD_STATS.items() for axis in metrics.HEAD_AXES for gt in ("", "_gt")}
 
 
 @dataclass
@@ -82,6 +89,8 @@ def score_clip(clip: Clip, face: np.ndarray | None, head: np.ndarray | None, fps
             out["closure_rate"] = float(np.nanmean([
                 metrics.bilabial_closure_rate(s, regions.upper, regions.lower, clip.meta["phonemes"], fps)
                 for s in face]))
+            out["open_vowel_rate"] = _mean_or_nan([
+                metrics.open_vowel_rate(s, regions.upper, regions.lower, clip.meta["phonemes"], fps) for s in face])
         if len(face) > 1:
             out["div_l_mm"] = metrics.lip_diversity(face, regions.lips)
     if head is not None and clip.head is not None and clip.audio is not None:
@@ -90,7 +99,27 @@ def score_clip(clip: Clip, face: np.ndarray | None, head: np.ndarray | None, fps
         out["ba_gt"] = metrics.head_beat_alignment(clip.head, clip.audio, clip.sample_rate, fps)
         if len(head) > 1:
             out["div_h_deg"] = metrics.head_diversity(head)
+        n = min(head.shape[1], len(clip.head))
+        out.update(head_scores(head[:, :n], clip.head[:n], fps))
     return out
+
+
+def head_scores(samples: np.ndarray, gt: np.ndarray, fps: float) -> dict[str, float]:
+    """The ``HEAD_METRICS`` of one clip: statistics of ``[K, F, 3]`` samples (mean over samples)
+    and of the ground-truth track."""
+    out = {}
+    gen = [metrics.head_statistics(s, fps) for s in samples]
+    truth = metrics.head_statistics(gt, fps)
+    for stat in HEAD_STATS:
+        for a, axis in enumerate(metrics.HEAD_AXES):
+            out[f"head_{stat}_{axis}"] = float(np.mean([g[stat][a] for g in gen]))
+            out[f"head_{stat}_{axis}_gt"] = float(truth[stat][a])
+    return out
+
+
+def _mean_or_nan(values: list[float]) -> float:
+    finite = [v for v in values if not math.isnan(v)]
+    return float(np.mean(finite)) if finite else float("nan")
 
 
 @dataclass
@@ -101,7 +130,7 @@ class Report:
     def summary(self) -> dict[str, float]:
         """Mean of each metric over the clips that have it (NaN entries skipped)."""
         out = {}
-        for key in METRICS:
+        for key in (*METRICS, *HEAD_METRICS):
             values = [c[key] for c in self.clips if key in c and not math.isnan(c[key])]
             if values:
                 out[key] = float(np.mean(values))
@@ -164,3 +193,33 @@ def guidance_sweep(model, dataset: MotionDataset, scales: Sequence[float], **opt
 
     models = load_models(model)
     return [evaluate(models, dataset, guidance=float(s), **options) for s in scales]
+
+
+def joined_speech(dataset: MotionDataset, seconds: float) -> tuple[np.ndarray, int]:
+    """The dataset's clips' audio joined end to end (the split repeated when it is too short) and cut
+    to ``seconds``: a long line of speech for the long-line checks."""
+    parts, total, i = [], 0, 0
+    sample_rate = dataset[0].sample_rate
+    while total < seconds * sample_rate:
+        clip = dataset[i % len(dataset)]
+        if clip.sample_rate != sample_rate:
+            raise DatasetError(f"clip {clip.id}: {clip.sample_rate} Hz, the first clip {sample_rate} Hz")
+        parts.append(clip.audio)
+        total += len(clip.audio)
+        i += 1
+    return np.concatenate(parts)[: int(seconds * sample_rate)], sample_rate
+
+
+def long_line_head(model, dataset: MotionDataset, seconds: float, *, seed: int = 0,
+                   window_s: float = 60.0, **options) -> dict:
+    """Head statistics of one long line (``joined_speech``) and the mean of each ``window_s``
+    window (the per-minute means a long line must hold); ``options`` go to ``synthesize``."""
+    from difface_usd.engine.api import synthesize
+
+    audio = joined_speech(dataset, seconds)
+    result = synthesize(audio, model=model, seed=seed, parts=("head",), **options)
+    head = result.head[0]
+    means = metrics.window_means(head, result.fps, window_s)
+    return {"seconds": seconds, "window_s": window_s,
+            **{k: np.round(v, 2).tolist() for k, v in metrics.head_statistics(head, result.fps).items()},
+            "window_means": means.round(2).tolist(), "window_mean_spread": np.ptp(means, 0).round(2).tolist()}

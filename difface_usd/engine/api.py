@@ -15,6 +15,7 @@ from difface_usd.errors import DiffaceError, EditError, ModelError, TopologyErro
 from .checkpoints import check_sampling_config, load_model, paths_for, sha256_file
 from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
 from .models import Denoiser
+from .long_lines import sample_in_windows, windows_for
 from .sampling import Clip, SamplingPlan, sample_many
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
@@ -237,12 +238,24 @@ def synthesize_many(lines: list[Line], *, model=None,
     models = load_models(model)
     plans = [_LinePlan.make(line, models) for line in lines]
     jobs = [(p, job) for p in plans for job in p.jobs]
+    windowed = [(p, job) for p, job in jobs if windows_for(job.lm.config, p.n_frames)]   # long lines
+    alone = {id(job) for _, job in windowed}
     groups: dict[tuple, list] = {}
     for plan, job in jobs:
-        groups.setdefault(job.batch_key(plan.line.samples), []).append((plan, job))
+        if id(job) not in alone:
+            groups.setdefault(job.batch_key(plan.line.samples), []).append((plan, job))
     loops = [bucket for members in groups.values() for bucket in _buckets(members)]
-    total, done = sum(members[0][1].steps for members in loops), 0
+    total = sum(members[0][1].steps for members in loops) + sum(job.steps for _, job in windowed)
+    done = 0
     features: dict[tuple, torch.Tensor] = {}
+    for plan, job in windowed:
+        report = None if progress is None else (lambda i, n, d=done: progress(d + i, total))
+        feats = plan.features(job.lm, features)
+        clip = job.clip(feats, plan.n_frames, plan.line.samples, _part_seed(plan.line.seed, job.lm.part))
+        x = sample_in_windows(job.lm.model, feats, windows_for(job.lm.config, plan.n_frames), clip=clip,
+                              plan=job.sampling_plan(plan.line.samples), progress=report)
+        plan.results[job.lm.part] = job.finish(x)
+        done += job.steps
     for members in loops:
         lead = members[0][1]
         clips = [job.clip(plan.features(job.lm, features), plan.n_frames, plan.line.samples,

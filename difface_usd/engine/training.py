@@ -158,9 +158,22 @@ def prepare_clips(clips: Sequence[Clip], part: str, encoder, norm: dict, styles:
 # batches, masks and losses
 
 def draw_batch(clips: list[PreparedClip], window: int, batch: int, gen: torch.Generator) -> dict:
-    """Random windows (clips shorter than ``window`` set the window for the whole batch)."""
-    window = min(window, min(c.target.shape[0] for c in clips))
-    idx = torch.randint(len(clips), (batch,), generator=gen).tolist()
+    """Random windows of ``window`` frames, or shorter where the data is.
+
+    When every clip holds a window, samples pick clips uniformly. Otherwise the batch's first clip
+    sets its window (``min(window, its length)``) and the other samples come from the clips at
+    least that long. (Taking the shortest clip of the whole set instead trained the first shipped
+    head model on 19-frame windows, 0.6 s, where it was meant to see 288: one one-word reply in the
+    corpus set the window of every batch.)
+    """
+    lengths = torch.tensor([c.target.shape[0] for c in clips])
+    if int(lengths.min()) >= window:
+        idx = torch.randint(len(clips), (batch,), generator=gen).tolist()
+    else:
+        first = int(torch.randint(len(clips), (1,), generator=gen))
+        window = min(window, int(lengths[first]))
+        fits = torch.nonzero(lengths >= window).squeeze(1)
+        idx = [first] + fits[torch.randint(len(fits), (batch - 1,), generator=gen)].tolist()
     parts = {"features": [], "target": [], "weights": [], "style": []}
     for i in idx:
         c = clips[i]
@@ -285,6 +298,12 @@ def _extent(rows) -> tuple[torch.Tensor, torch.Tensor]:
     return low, high
 
 
+def _windowing(cfg: TrainConfig) -> dict:
+    """Head models sample long lines in windows of their training window, a quarter of it carried
+    over (inside the known-prefix lengths of the extrapolation masks): ``engine/long_lines.py``."""
+    return {"window": cfg.window, "overlap": cfg.window // 4} if cfg.part == "head" else {}
+
+
 def _add_style(model: Denoiser) -> int:
     """Grow the style table by one row (initialised to the mean style) and return its index."""
     width = model.channels[0]
@@ -375,7 +394,7 @@ def _checkpoint_config(start: _Start, *, fps: float, step: int, val_loss: float 
         "normalisation": start.norm, "styles": start.styles,
         "diffusion": NoiseSchedule(cfg.diffusion_steps).config(),
         "defaults": {"sampler": cfg.sampler, "steps": min(cfg.sample_steps, cfg.diffusion_steps),
-                     "guidance": cfg.guidance},
+                     "guidance": cfg.guidance, **_windowing(cfg)},
         "training": {**{k: v for k, v in asdict(cfg).items() if k not in ("encoder", "encoder_config")},
                      "completed_steps": step, "val_loss": val_loss,
                      "train_clips": n_train, "val_clips": n_val, "base": start.base.get("training")},
