@@ -46,6 +46,9 @@ def test_synthesize_many_is_bit_identical_to_each_line_alone(tiny_model, shipped
     from difface_usd.engine import api
 
     monkeypatch.setattr(api, "LOOP_COST_FRAMES", 10**6)            # one loop per part, whatever the lengths
+    # The tiny head model samples lines over its 30-frame training window in windows, alone
+    # (engine/long_lines.py, tests/test_engine_long_lines.py); here every line goes through the batch.
+    monkeypatch.setattr(api, "windows_for", lambda config, n_frames: None)
     model = None if shipped else str(tiny_model)
     lines = _lines(n_frames_head_edit=72)
     seen = []

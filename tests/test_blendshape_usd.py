@@ -217,7 +217,7 @@ BAD = [
     ("missing name map", _missing_map, RigError, "nope.json: name map not found"),
     ("no ARKit shapes", _no_arkit, NameMapError, "/Shot/Head/Face: none of its 52"),
     ("names and targets differ", _count_mismatch, RigError, "51 names but skel:blendShapeTargets 52"),
-    ("unknown output token", _bad_token, RigError, "'weights'; allowed: points, blendShapes, both"),
+    ("unknown output token", _bad_token, RigError, "'weights' is not one of the allowed tokens points, blendShapes, both"),
 ]
 
 

@@ -15,6 +15,7 @@ from difface_usd.blendshapes.names import Matching, NameMap, load_name_map, matc
 from difface_usd.errors import DiffaceError
 from difface_usd.stage import names
 from difface_usd.stage.audio import anchored_asset_path
+from difface_usd.stage.tokens import allowed_tokens, check_token
 
 
 class RigError(DiffaceError):
@@ -26,15 +27,12 @@ POINTS, BLENDSHAPES, BOTH = "points", "blendShapes", "both"
 
 def output_tokens() -> list[str]:
     """``difface:output``'s allowedTokens, read from the schema registry (the schema is the one source)."""
-    definition = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(names.FACE_API)
-    return [str(t) for t in definition.GetAttributeDefinition(names.OUTPUT).GetMetadata("allowedTokens")]
+    return list(allowed_tokens(names.FACE_API, names.OUTPUT))
 
 
 def check_output_mode(value: str, where: str) -> str:
-    allowed = output_tokens()
-    if value not in allowed:
-        raise RigError(f"{where}: {names.OUTPUT} is {value!r}; allowed: {', '.join(allowed)}")
-    return value
+    return check_token(value, schema=names.FACE_API, prop=names.OUTPUT, where=f"{where}: {names.OUTPUT}",
+                       error=RigError)
 
 
 def read_output_mode(prim: Usd.Prim) -> str:
