@@ -164,3 +164,36 @@ def test_validate_checks_the_binding_not_the_vertex_count(bound, tmp_path):
     _override_points(shot, _rest(shot) + np.float32(0.001))
     errors = [p for p in difface_problems(Usd.Stage.Open(str(shot))) if p.severity == "error"]
     assert "difface:Binding" in [p.check for p in errors]       # (and the root-layer points it overrides)
+
+
+def test_a_bound_character_becomes_an_arkit_rig_driven_by_weights(bound, tmp_path):
+    """Blendshapes over the binding: `difface rig` carries the 52 ARKit targets onto the bound
+    character through its binding, and a blendShapes shot of it writes weights, not points."""
+    from pxr import UsdSkel
+
+    _, _, overlay, _ = bound
+    rig = tmp_path / "char.rig.usdc"
+    run = CliRunner().invoke(cli, ["rig", str(overlay), "--output", str(rig), "--json"])
+    assert run.exit_code == 0, run.output
+    assert json.loads(run.output)["targets"] == 52
+    rig_stage = Usd.Stage.Open(str(rig))           # held: prims of a released stage are invalid
+    mesh = rig_stage.GetPrimAtPath(MESH)
+    skel_binding = UsdSkel.BindingAPI(mesh)
+    names = [str(n) for n in skel_binding.GetBlendShapesAttr().Get()]
+    targets = skel_binding.GetBlendShapeTargetsRel().GetTargets()
+    assert len(names) == len(targets) == 52 and "jawOpen" in names
+    jaw = UsdSkel.BlendShape(rig_stage.GetPrimAtPath(targets[names.index("jawOpen")]))
+    offsets = np.asarray(jaw.GetOffsetsAttr().Get())
+    assert np.isfinite(offsets).all() and np.linalg.norm(offsets, axis=1).max() > 1e-3   # the jaw opens mm
+
+    wav = write_wav(tmp_path / "line.wav", seconds=1.0)
+    shot = write_shot(tmp_path / "shot.usda", rig, audio=str(wav), duration=1.0, output="blendShapes")
+    process_stage(shot, attach=True, **FAST)
+    stage = Usd.Stage.Open(str(shot))
+    assert not stage.GetPrimAtPath(GEO).GetAttribute("points").GetTimeSamples()      # no point cache
+    animations = [p for p in stage.Traverse() if p.IsA(UsdSkel.Animation)]
+    assert len(animations) == 1
+    weights_attr = UsdSkel.Animation(animations[0]).GetBlendShapeWeightsAttr()
+    weights = np.stack([np.asarray(weights_attr.Get(t)) for t in weights_attr.GetTimeSamples()])
+    assert weights.shape == (24, 52) and weights.min() >= 0.0 and weights.max() <= 1.0
+    assert np.ptp(weights[:, names.index("jawOpen")]) > 0                              # the mouth moves
