@@ -104,13 +104,13 @@ def variant_selections(shot: PreviewShot, variants: str) -> list[tuple[tuple, st
     or "/Prim{set}" to name the set."""
     if variants == "selected":
         return [((), "")]
-    sets = shot.variant_sets()
+    sets = shot.variant_sets(always=(SAMPLES_VARIANT_SET,))
     if variants == "all":
         preferred = [s for s in sets if s[1] == SAMPLES_VARIANT_SET]
         chosen = preferred or sets
         if len(chosen) != 1:
             listing = ", ".join(f"{p}{{{n}}}" for p, n, _ in chosen) or "none"
-            raise StageError(f"{shot.path}: --variants all needs exactly one variant set with 2+ variants, "
+            raise StageError(f"{shot.path}: --variants all needs exactly one diffaceSample set or other variant set with 2+ variants, "
                              f"found {listing}; name one as /Prim{{set}}")
         prim_path, set_name, names = chosen[0]
     else:

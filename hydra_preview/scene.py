@@ -214,14 +214,15 @@ class PreviewShot:
             raise StageError(f"{self.path}: no variant set '{set_name}' on {prim_path}")
         return prim.GetVariantSets().GetVariantSet(set_name)
 
-    def variant_sets(self) -> list[tuple[str, str, list[str]]]:
-        """(prim path, set name, variant names) of every variant set with 2+ variants."""
+    def variant_sets(self, *, always: tuple[str, ...] = ()) -> list[tuple[str, str, list[str]]]:
+        """(prim path, set name, variant names) of every variant set with 2+ variants, and of the
+        sets named in ``always`` with any (a one-take result is a one-variant diffaceSample set)."""
         found = []
         for prim in self.stage.Traverse(Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
             sets = prim.GetVariantSets()
             for name in sets.GetNames():
                 variants = list(sets.GetVariantSet(name).GetVariantNames())
-                if len(variants) > 1:
+                if len(variants) > 1 or (variants and name in always):
                     found.append((str(prim.GetPath()), name, variants))
         return found
 

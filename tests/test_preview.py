@@ -257,7 +257,7 @@ def test_auto_falls_back_to_the_rasterizer_when_vtk_cannot_render(shot, tmp_path
     (dict(frames="0:3"), StageError, "not inside the shot"),
     (dict(frames="a:b"), StageError, "not A:B"),
     (dict(camera="/Head"), StageError, "no UsdGeom.Camera at /Head"),
-    (dict(variants="all"), StageError, "exactly one variant set"),
+    (dict(variants="all"), StageError, "exactly one diffaceSample set or other variant set"),
 ])
 def test_bad_requests_name_the_stage_or_prim(shot, tmp_path, kwargs, error, words):
     path, _ = shot
@@ -383,3 +383,22 @@ def test_referenced_asset_with_a_layer_offset_renders_at_shot_frames(tmp_path):
     assert [read_exr(p)[1]["frame"] for p in report.exrs] == [1001, 1002, 1003]
     closed_vs_open = np.abs(a["R"].astype(np.float32) - b["R"].astype(np.float32)).sum()
     assert closed_vs_open > 1.0 and np.array_equal(a["R"], c["R"])   # 1002 is the open mouth
+
+
+def test_variants_all_takes_a_one_take_result(tmp_path):
+    """Every result writes its takes as diffaceSample variants, one take included: `--variants all`
+    renders that single take (the demo's second character has one)."""
+    from pxr import Usd, UsdGeom
+
+    from hydra_preview.preview import variant_selections
+    from hydra_preview.scene import PreviewShot
+
+    stage = Usd.Stage.CreateInMemory()
+    host = UsdGeom.Xform.Define(stage, "/Shot").GetPrim()
+    host.GetVariantSets().AddVariantSet("diffaceSample").AddVariant("sample0")
+    other = UsdGeom.Xform.Define(stage, "/Other").GetPrim()
+    other.GetVariantSets().AddVariantSet("look").AddVariant("red")           # one variant, not ours
+    path = tmp_path / "one_take.usda"
+    stage.GetRootLayer().Export(str(path))
+    shot = PreviewShot(str(path))
+    assert variant_selections(shot, "all") == [(((("/Shot", "diffaceSample"), "sample0"),), "sample0")]
