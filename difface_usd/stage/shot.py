@@ -58,6 +58,11 @@ def write_head_asset(path: str | os.PathLike, points: np.ndarray, faces: np.ndar
 
 def face_in_asset(head_asset: str | os.PathLike) -> Sdf.Path:
     """Where the asset's DiffaceFaceAPI mesh lands in a shot that references it at ``/Shot/Head``."""
+    return _asset_face(head_asset)[1]
+
+
+def _asset_face(head_asset: str | os.PathLike) -> tuple[Usd.Stage, Sdf.Path]:
+    """The asset's stage and where its DiffaceFaceAPI mesh lands under ``/Shot/Head``."""
     from difface_usd.stage.stage_io import open_stage
 
     asset = open_stage(head_asset)
@@ -66,7 +71,7 @@ def face_in_asset(head_asset: str | os.PathLike) -> Sdf.Path:
         raise StageError(f"{head_asset}: has no defaultPrim to reference")
     for prim in Usd.PrimRange(root):
         if prim.HasAPI(names.FACE_API):
-            return prim.GetPath().ReplacePrefix(root.GetPath(), Sdf.Path(HEAD_PATH))
+            return asset, prim.GetPath().ReplacePrefix(root.GetPath(), Sdf.Path(HEAD_PATH))
     raise StageError(f"{head_asset}: no prim under {root.GetPath()} has {names.FACE_API}")
 
 
@@ -81,8 +86,12 @@ def write_shot(shot_path: str | os.PathLike, head_asset: str | os.PathLike, *, a
     ``output`` authors ``difface:output`` (points / blendShapes / both) on the mesh.
     """
     shot_path = Path(shot_path).absolute()
-    face_path = face_in_asset(head_asset)
+    asset, face_path = _asset_face(head_asset)
     stage = _new_stage(shot_path)
+    # A reference does not convert units or up axis: the shot takes the asset's, so a Z-up or
+    # centimetre character stands upright at its own size in the shot (and in its preview).
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.GetStageUpAxis(asset))
+    UsdGeom.SetStageMetersPerUnit(stage, UsdGeom.GetStageMetersPerUnit(asset))
     stage.SetTimeCodesPerSecond(tcps)
     stage.SetFramesPerSecond(tcps)
     stage.SetStartTimeCode(start)
