@@ -27,6 +27,10 @@ bench: venv
 	$(BIN)/python benchmarks/bench_engine.py
 	$(BIN)/python benchmarks/audio_encoders.py
 	$(BIN)/python benchmarks/bench_preview.py
+	$(BIN)/python benchmarks/bench_e2e.py
+	$(BIN)/python benchmarks/bench_bind.py
+	$(BIN)/python benchmarks/bench_characters.py
+	$(BIN)/python benchmarks/bench_blendshapes.py
 
 schemas: venv
 	$(BIN)/python -m pxr.Usd.usdGenSchema usd_schemas/schema.usda usd_schemas
