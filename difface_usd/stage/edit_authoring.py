@@ -17,7 +17,6 @@ import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom
 
 from difface_usd import __version__
-from difface_usd_schemas import SCHEMA_SOURCE
 from difface_usd.errors import EditError, OutputError, StageError
 from difface_usd.stage import names
 from difface_usd.stage.edits import edit_names, read_edit
@@ -26,17 +25,12 @@ from difface_usd.stage.layers import atomic_export
 from difface_usd.stage.request import Target, find_targets
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.timing import ShotTiming
+from difface_usd.stage.tokens import allowed_tokens
 
 EDIT_MARK = "diffaceEdit"           # customLayerData key of an edit layer written here
 
 
-def _allowed_tokens(schema: str, prop: str) -> tuple[str, ...]:
-    """``allowedTokens`` of a property in ``usd_schemas/schema.usda`` (the one source of them)."""
-    layer = Sdf.Layer.FindOrOpen(str(SCHEMA_SOURCE))        # held: its specs die with it
-    return tuple(layer.GetPrimAtPath(f"/{schema}").properties[prop].GetInfo("allowedTokens"))
-
-
-PARTS = _allowed_tokens(names.EDIT_API, "part")     # face | head | both
+PARTS = allowed_tokens(names.EDIT_API, "part")      # face | head | both, from the schema registry
 
 
 # ---------------------------------------------------------------------------------------------
