@@ -24,6 +24,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
 from difface_usd.assets import ARKIT_NAMES, default_head
 from difface_usd.stage import names
+from difface_usd.stage.binding import read_binding
 from difface_usd.stage.layers import atomic_export, relative_asset_path
 from difface_usd.stage.request import api_prims
 from difface_usd.stage.skel import RigError, read_rig
@@ -65,12 +66,7 @@ def arkit_targets(mesh: str, rest: np.ndarray, transfer: Transfer | None = None)
 
 
 def bound_transfer(mesh: Usd.Prim) -> Transfer | None:
-    """The character binding's transfer for ``mesh``, when this build has the binding and the mesh
-    carries one (``difface_usd.stage.binding.read_binding``, the character-binding issue); else None."""
-    try:
-        from difface_usd.stage.binding import read_binding
-    except ImportError:
-        return None
+    """The character binding's transfer for ``mesh`` when it carries a binding (``difface bind``), else None."""
     binding = read_binding(mesh)
     return binding.transfer if binding is not None else None
 
