@@ -238,21 +238,21 @@ def synthesize_many(lines: list[Line], *, model=None,
     models = load_models(model)
     plans = [_LinePlan.make(line, models) for line in lines]
     jobs = [(p, job) for p in plans for job in p.jobs]
-    windowed = [(p, job) for p, job in jobs if windows_for(job.lm.config, p.n_frames)]   # long lines
-    alone = {id(job) for _, job in windowed}
+    windowed = [(p, job, w) for p, job in jobs if (w := windows_for(job.lm.config, p.n_frames))]   # long lines
+    alone = {id(job) for _, job, _ in windowed}
     groups: dict[tuple, list] = {}
     for plan, job in jobs:
         if id(job) not in alone:
             groups.setdefault(job.batch_key(plan.line.samples), []).append((plan, job))
     loops = [bucket for members in groups.values() for bucket in _buckets(members)]
-    total = sum(members[0][1].steps for members in loops) + sum(job.steps for _, job in windowed)
+    total = sum(members[0][1].steps for members in loops) + sum(job.steps for _, job, _ in windowed)
     done = 0
     features: dict[tuple, torch.Tensor] = {}
-    for plan, job in windowed:
+    for plan, job, windows in windowed:
         report = None if progress is None else (lambda i, n, d=done: progress(d + i, total))
         feats = plan.features(job.lm, features)
         clip = job.clip(feats, plan.n_frames, plan.line.samples, _part_seed(plan.line.seed, job.lm.part))
-        x = sample_in_windows(job.lm.model, feats, windows_for(job.lm.config, plan.n_frames), clip=clip,
+        x = sample_in_windows(job.lm.model, feats, windows, clip=clip,
                               plan=job.sampling_plan(plan.line.samples), progress=report)
         plan.results[job.lm.part] = job.finish(x)
         done += job.steps

@@ -124,7 +124,7 @@ def _check_state(st_path: Path, json_path: Path, expected: dict, found: dict) ->
 def check_sampling_config(path: str | os.PathLike, config: dict) -> None:
     """Refuse a config that sampling cannot use (before any sampling), naming its JSON file."""
     missing = [key for key in CONFIG_SECTIONS if not isinstance(config.get(key), dict)]
-    if missing or config.get("part") not in ("face", "head") or not _positive(config.get("fps")):
+    if missing or config.get("part") not in PARTS or not _positive(config.get("fps")):
         what = f"lacks {missing[0]}" if missing else f"has part {config.get('part')!r}, fps {config.get('fps')!r}"
         raise ModelError(f"{paths_for(path)[1]}: config {what}; not a usable {FORMAT} sampling config")
 
