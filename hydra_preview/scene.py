@@ -17,6 +17,7 @@ import numpy as np
 # once the schema registry has been used in the process (see difface_usd.stage).
 import difface_usd.stage  # noqa: F401
 from difface_usd.errors import StageError
+from difface_usd.polygons import fan_triangles
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdMedia
 
 from .camera import ViewCamera, fitted_fov_y, frame_bounds
@@ -34,15 +35,9 @@ class DrawMesh:
 
 
 def fan_triangulate(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
-    """Polygons (faceVertexCounts / faceVertexIndices) -> triangles [T, 3], one fan per polygon.
+    """Polygons (faceVertexCounts / faceVertexIndices) -> triangles [T, 3] int32, one fan per polygon.
     Faces with fewer than 3 vertices are dropped."""
-    counts = np.asarray(counts, np.int64)
-    indices = np.asarray(indices, np.int32)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    n_tris = np.maximum(counts - 2, 0)
-    first = np.repeat(starts, n_tris)
-    k = np.arange(n_tris.sum()) - np.repeat(np.cumsum(n_tris) - n_tris, n_tris)  # 0.. within a face
-    return np.stack([indices[first], indices[first + k + 1], indices[first + k + 2]], axis=1)
+    return fan_triangles(counts, indices).astype(np.int32)
 
 
 def _per_vertex_colors(mesh: UsdGeom.Mesh, time: Usd.TimeCode, n_points: int,

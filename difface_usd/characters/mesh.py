@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from difface_usd.errors import BindingError
+from difface_usd.polygons import fan_triangles
 
 
 def mesh_hash(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> str:
@@ -16,18 +17,6 @@ def mesh_hash(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> st
         a = np.ascontiguousarray(array, dtype=dtype)
         h.update(str(a.shape).encode() + a.tobytes())
     return h.hexdigest()
-
-
-def fan_triangles(counts: np.ndarray, indices: np.ndarray) -> np.ndarray:
-    """USD polygons (faceVertexCounts / faceVertexIndices) as triangles [T, 3], each polygon a fan."""
-    counts = np.asarray(counts, dtype=np.int64)
-    indices = np.asarray(indices, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    per_face = np.maximum(counts - 2, 0)
-    face = np.repeat(np.arange(len(counts)), per_face)
-    j = np.arange(len(face)) - np.repeat(np.cumsum(per_face) - per_face, per_face) + 1
-    first = starts[face]
-    return np.stack([indices[first], indices[first + j], indices[first + j + 1]], axis=1).astype(np.int64)
 
 
 @dataclass(frozen=True, eq=False)
