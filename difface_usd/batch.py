@@ -74,6 +74,14 @@ def make_tasks(stages: list[str], *, output: str | None = None, force: bool = Fa
     return tasks
 
 
+def shot_list(shots, manifest: str | os.PathLike | None) -> list[str]:
+    """The shots named on a command line followed by those of ``manifest``; at least one."""
+    stages = list(shots) + (read_manifest(manifest) if manifest else [])
+    if not stages:
+        raise DiffaceError("name shots, or a --manifest")
+    return stages
+
+
 def read_manifest(path: str | os.PathLike) -> list[str]:
     """Stage paths from a manifest: JSON (a list of paths, or ``{"shots": [...]}``) or text, one
     path a line (``#`` comments). Relative paths are relative to the manifest."""

@@ -45,9 +45,7 @@ def command(shots, manifest, executor, scheduler, workers, log_dir, output, mode
     from difface_usd import batch
     from difface_usd.errors import DiffaceError
 
-    stages = list(shots) + (batch.read_manifest(manifest) if manifest else [])
-    if not stages:
-        raise DiffaceError("name shots, or a --manifest")
+    stages = batch.shot_list(shots, manifest)
     if scheduler and executor != "dask":
         raise DiffaceError("--scheduler needs --executor dask")
     tasks = batch.make_tasks(stages, output=output, force=force, model=model, samples=samples, seed=seed,

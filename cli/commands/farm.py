@@ -22,13 +22,10 @@ def openjd(shots, manifest, output, chunk_size, model, samples, seed, steps, sam
     import json
 
     from difface_cli.commands.env import launch_environment
-    from difface_usd.batch import read_manifest
-    from difface_usd.errors import DiffaceError
+    from difface_usd.batch import shot_list
     from difface_usd.farm_jobs import write_job
 
-    stages = list(shots) + (read_manifest(manifest) if manifest else [])
-    if not stages:
-        raise DiffaceError("name shots, or a --manifest")
+    stages = shot_list(shots, manifest)
     overrides = dict(model=model, samples=samples, seed=seed, steps=steps, sampler=sampler, guidance=guidance)
     path = write_job(output, stages, chunk_size=chunk_size, environment=launch_environment(), overrides=overrides)
     if as_json:

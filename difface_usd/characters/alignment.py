@@ -45,9 +45,6 @@ class Similarity:
     def apply_vector(self, vectors: np.ndarray) -> np.ndarray:
         return self.scale * np.asarray(vectors) @ self.rotation.T
 
-    def invert_vector(self, vectors: np.ndarray) -> np.ndarray:
-        return np.asarray(vectors) @ self.rotation / self.scale
-
     def invert(self, points: np.ndarray) -> np.ndarray:
         return (np.asarray(points) - self.translation) @ self.rotation / self.scale
 

@@ -10,8 +10,6 @@ import numpy as np
 from difface_usd.assets import HeadAsset, default_head
 
 MIDLINE = 0.005            # m: |x| below this is on the template's mid-sagittal line
-# Regions a bound character gets (derived through the binding), the names the rest of difface reads.
-CHARACTER_REGIONS = ("face", "lips", "jaw", "eyelids", "lip_upper_mid", "lip_lower_mid")
 
 
 def template_hash(points: np.ndarray) -> str:
