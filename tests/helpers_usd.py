@@ -5,10 +5,12 @@ The model is trained by the engine's own training code on the engine's fabricate
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 from pathlib import Path
 
 import numpy as np
+import pytest
 import soundfile as sf
 
 import difface_usd.stage  # noqa: F401  registers the schemas at collection, before any test touches the registry
@@ -69,6 +71,15 @@ def digest_files(folder: Path) -> dict[str, str]:
     """sha256 of every file under ``folder`` (to prove sources are untouched, nothing left behind)."""
     return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@contextlib.contextmanager
+def refused_writing_nothing(folder: Path, error: type[Exception], match: str):
+    """The block raises ``error`` matching ``match`` and every file under ``folder`` stays as it was."""
+    before = digest_files(folder)
+    with pytest.raises(error, match=match):
+        yield
+    assert digest_files(folder) == before
 
 
 def composed_points(stage_path: Path, prim: str = "/Shot/Head/Face") -> tuple[np.ndarray, np.ndarray]:

@@ -20,7 +20,7 @@ from difface_usd.stage.skel import RigError, output_tokens
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.validate import validate_stage
 from helpers_engine import make_template
-from helpers_usd import N_VERTICES, digest_files, tiny_head, write_wav
+from helpers_usd import N_VERTICES, digest_files, refused_writing_nothing, tiny_head, write_wav
 
 FACE = "/Shot/Head/Face"
 HEAD = default_head()
@@ -225,10 +225,8 @@ BAD = [
 def test_bad_rigs_one_clear_error_nothing_written(tmp_path, tiny_model, label, breaker, error, message):
     shot = rigged_shot(tmp_path)
     breaker(shot)
-    before = digest_files(tmp_path)
-    with pytest.raises(error, match=message):
+    with refused_writing_nothing(tmp_path, error, message):
         run(shot, tiny_model, attach=True)
-    assert digest_files(tmp_path) == before
     errors = [p for p in validate_stage(open_stage(shot)) if p.severity == "error"]
     assert "difface:SkelBinding" in [p.check for p in errors]              # validate names the same problem
 

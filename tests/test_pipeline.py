@@ -7,7 +7,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom
 
 from difface_usd.errors import AudioError, EditError, OutputError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
-from helpers_usd import add_edit_layer, composed_points, digest_files, tiny_shot, write_wav
+from helpers_usd import add_edit_layer, composed_points, digest_files, refused_writing_nothing, tiny_shot, write_wav
 
 
 def assert_camel_case_with_one_audio_hash(record) -> None:
@@ -229,10 +229,8 @@ BAD_INPUTS = [
 def test_bad_input_one_clear_error_nothing_written(tmp_path, tiny_model, label, breaker, error, names):
     shot = tiny_shot(tmp_path)
     breaker(tmp_path)
-    before = digest_files(tmp_path)
-    with pytest.raises(error, match=names):
+    with refused_writing_nothing(tmp_path, error, names):
         _process(shot, tiny_model, attach=True)
-    assert digest_files(tmp_path) == before
 
 
 def test_topology_mismatch_names_prim(tmp_path, tiny_model):
