@@ -91,21 +91,19 @@ def offset_gain(head, axis: int = 1, frames: int = 150, samples: int = 16) -> di
 @torch.inference_mode()
 def trajectory(head, frames: int = 150, samples: int = 8) -> list[dict]:
     from difface_usd.engine.diffusion import NoiseSchedule, make_scheduler
-    from difface_usd.engine.sampling import DataSpaceState, draw_noise, guided_features
+    from difface_usd.engine.sampling import Clip, SamplingPlan, sample_many
 
-    gen = torch.Generator().manual_seed(0)
-    cond = head.model.condition(None, frames)
-    state = DataSpaceState(head.model, draw_noise(torch.empty(samples, frames, 3), gen), None, None, gen,
-                           None, head.bounds)
-    plan = make_scheduler("ddpm", NoiseSchedule(head.config["diffusion"]["n_steps"])).set_timesteps(500)
+    clip = Clip(head.model.condition(None, frames), torch.Generator().manual_seed(0))
+    plan = SamplingPlan(make_scheduler("ddpm", NoiseSchedule(head.config["diffusion"]["n_steps"])), steps=500,
+                        guidance=0.0, samples=samples, bounds=head.bounds, space="data")
     rows = []
-    for i, step in enumerate(plan):
-        h = guided_features(head.model, state.frame_features(torch.tensor([step.t])), cond, 0.0, None)
-        if i % 50 == 0 or i == len(plan) - 1:
-            x0 = head.model.decode_frames(h)
+
+    def look(i, step, h, state):
+        if i % 50 == 0 or i == plan.steps - 1:
             rows.append({"t": step.t, "x_t_mean": _rounded(state.x.mean((0, 1))),
-                         "x0_hat_mean": _rounded(x0.mean((0, 1)))})
-        state.step(h, step)
+                         "x0_hat_mean": _rounded(head.model.decode_frames(h).mean((0, 1)))})
+
+    sample_many(head.model, [clip], plan, inspect=look)
     return rows
 
 

@@ -374,9 +374,12 @@ def fast_trunk(model: Denoiser) -> FastTrunk:
 
 @torch.inference_mode()
 def sample_many(model: Denoiser, clips: list[Clip], plan: SamplingPlan, *,
-                progress: Callable[[int, int], None] | None = None) -> list[torch.Tensor]:
+                progress: Callable[[int, int], None] | None = None,
+                inspect: Callable[[int, Step, torch.Tensor, object], None] | None = None) -> list[torch.Tensor]:
     """Draw ``plan.samples`` sequences ``[samples, T_clip, out]`` per clip, in the model's
-    normalised space, in one loop; each clip's result is the same as ``sample`` of it alone."""
+    normalised space, in one loop; each clip's result is the same as ``sample`` of it alone.
+    ``inspect(i, step, features, state)`` sees every step before it is taken (diagnostics:
+    ``scripts/head_probe.py``); it must not change them."""
     if not clips:
         return []
     guide = _Guidance(fast_trunk(model), clips, plan)
@@ -389,6 +392,8 @@ def sample_many(model: Denoiser, clips: list[Clip], plan: SamplingPlan, *,
     for i, step in enumerate(steps):
         h0 = F.silu(state.frame_projection()).add_(embedding[i])
         h = guide.features(h0)
+        if inspect is not None:
+            inspect(i, step, h, state)
         state.step(h, step)
         if progress is not None:
             progress(i + 1, len(steps))
