@@ -17,6 +17,7 @@ from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
 from .models import Denoiser
 from .long_lines import sample_in_windows, windows_for
 from .sampling import Clip, SamplingPlan, sample_many
+from .threads import threads_for_sampling
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 PARTS = ("face", "head")
@@ -238,6 +239,18 @@ def synthesize_many(lines: list[Line], *, model=None,
     models = load_models(model)
     plans = [_LinePlan.make(line, models) for line in lines]
     jobs = [(p, job) for p in plans for job in p.jobs]
+    # every clip is encoded first, at the caller's thread count (large products); the loops then
+    # run at the sampling count (threads.py). Face and head share one encoding where they can.
+    features: dict[tuple, torch.Tensor] = {}
+    for plan, job in jobs:
+        plan.features(job.lm, features)
+    with threads_for_sampling():
+        _denoise(jobs, features, progress)
+    return [p.synthesis() for p in plans]
+
+
+def _denoise(jobs: list, features: dict, progress: Callable[[int, int], None] | None) -> None:
+    """Every job's denoising loops: long lines alone in windows, the rest batched."""
     windowed = [(p, job, w) for p, job in jobs if (w := windows_for(job.lm.config, p.n_frames))]   # long lines
     alone = {id(job) for _, job, _ in windowed}
     groups: dict[tuple, list] = {}
@@ -247,7 +260,6 @@ def synthesize_many(lines: list[Line], *, model=None,
     loops = [bucket for members in groups.values() for bucket in _buckets(members)]
     total = sum(members[0][1].steps for members in loops) + sum(job.steps for _, job, _ in windowed)
     done = 0
-    features: dict[tuple, torch.Tensor] = {}
     for plan, job, windows in windowed:
         report = None if progress is None else (lambda i, n, d=done: progress(d + i, total))
         feats = plan.features(job.lm, features)
@@ -265,7 +277,6 @@ def synthesize_many(lines: list[Line], *, model=None,
         for (plan, job), x in zip(members, xs):
             plan.results[job.lm.part] = job.finish(x)
         done += lead.steps
-    return [p.synthesis() for p in plans]
 
 
 # A loop's fixed cost per step, in frames of one sampled row: what one more loop costs next to
@@ -335,12 +346,14 @@ class _LinePlan:
         """The line's encoded audio for ``lm``'s encoder (face and head share one encoding)."""
         if self.wav is None:
             return None
-        from .audio import encode_clip, get_encoder
+        from .audio import clip_config, encode_clip, get_encoder
 
         name, cfg = lm.encoder_spec
-        key = (self.audio_hash, self.n_frames, repr((name, sorted(cfg.items()))))
+        encoder = get_encoder(name, **cfg)
+        key = (self.audio_hash, self.n_frames, name,
+               repr(sorted(clip_config(encoder, len(self.wav), self.sr).items())))
         if key not in cache:
-            cache[key] = encode_clip(get_encoder(name, **cfg), self.wav, self.sr, self.n_frames)
+            cache[key] = encode_clip(encoder, self.wav, self.sr, self.n_frames)
         return cache[key][None]
 
     def synthesis(self) -> Synthesis:

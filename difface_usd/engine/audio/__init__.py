@@ -38,7 +38,7 @@ _memory: OrderedDict[str, torch.Tensor] = OrderedDict()
 _lock = threading.Lock()
 
 __all__ = ["AudioEncoder", "DEFAULT_ENCODER", "available_encoders", "get_encoder", "encode_clip",
-           "cache_key", "clear_memory_cache"]
+           "cache_key", "clip_config", "clear_memory_cache"]
 
 
 def available_encoders() -> list[str]:
@@ -54,9 +54,18 @@ def get_encoder(name: str = DEFAULT_ENCODER, **cfg) -> AudioEncoder:
     return cls(**cfg)
 
 
-def cache_key(encoder: AudioEncoder, audio_hash: str, n_frames: int) -> str:
-    ident = json.dumps({"encoder": encoder.name, "config": encoder.config(), "audio": audio_hash,
-                        "frames": int(n_frames)}, sort_keys=True)
+def clip_config(encoder: AudioEncoder, n_samples: int, sample_rate: int) -> dict:
+    """The settings one clip's features depend on: ``encoder.clip_config`` where the encoder has
+    it (Whisper: a clip that fits one window does not depend on the hop), else its whole config.
+    Encoders that agree here give the same features, so face and head share one encoding."""
+    narrow = getattr(encoder, "clip_config", None)
+    return narrow(n_samples, sample_rate) if narrow is not None else encoder.config()
+
+
+def cache_key(encoder: AudioEncoder, audio_hash: str, n_frames: int, *, config: dict | None = None) -> str:
+    """Cache key of one clip's features; ``config`` defaults to the encoder's whole config."""
+    ident = json.dumps({"encoder": encoder.name, "config": encoder.config() if config is None else config,
+                        "audio": audio_hash, "frames": int(n_frames)}, sort_keys=True)
     return hashlib.sha256(ident.encode()).hexdigest()
 
 
@@ -69,7 +78,8 @@ def encode_clip(encoder: AudioEncoder, samples: np.ndarray, sample_rate: int, n_
                 *, cache_dir: str | os.PathLike | None = None) -> torch.Tensor:
     """``encoder.encode`` through the caches. Returns float32 ``[n_frames, feature_dim]``; treat it as
     read-only (the same tensor is handed to every caller of the same clip)."""
-    key = cache_key(encoder, audio_sha256(samples, sample_rate), n_frames)
+    key = cache_key(encoder, audio_sha256(samples, sample_rate), n_frames,
+                    config=clip_config(encoder, len(samples), sample_rate))
     with _lock:
         if key in _memory:
             _memory.move_to_end(key)

@@ -205,6 +205,20 @@ class WhisperTinyEnEncoder:
         features = crossfade(chunks, [s // 2 for s in starts], n_mel // 2, (speech_mel - hop_mel) // 2)
         return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
 
+    def clip_config(self, n_samples: int, sample_rate: int) -> dict:
+        """``config()`` narrowed to what this clip's features depend on: a clip encoded as one
+        zero-padded window (plain windows, at most ``window_s`` long) does not depend on ``hop_s``
+        or ``speech_s``, so the face (hop 25) and the head (hop 10, speech 12) share its encoding."""
+        n16 = math.ceil(n_samples * WHISPER_SR / sample_rate)      # resample()'s output length
+        plain = self.speech_s is None or n16 <= self.speech_s * WHISPER_SR
+        one_window = 2 * math.ceil(n16 / (2 * WHISPER_HOP)) <= 2 * round(self.window_s * FEATURE_RATE)
+        if not (plain and one_window):
+            return self.config()
+        cfg = {"window_s": self.window_s, "one_window": True}
+        if self.model_path:
+            cfg["model_path"] = self.model_path
+        return cfg
+
     def encode(self, samples: np.ndarray, sample_rate: int, n_frames: int) -> torch.Tensor:
         features = self.features_50hz(samples, sample_rate)
         return resample_to_frames(features, FEATURE_RATE, len(samples) / sample_rate, n_frames)

@@ -1,0 +1,52 @@
+"""How many CPU threads the denoising loops use: one, unless ``$DIFFACE_SAMPLING_THREADS`` says more.
+
+A denoising step is a few dozen small matrix products (64-256 channels over a few hundred rows).
+Split over threads, each pays the wake-up and hand-off of the thread pool, which costs more than
+the arithmetic it shares: measured on a 2-core Xeon (shipped models, DDPM-500, CFG 0.5), a 2 s
+line's face + head loops took 2.64 s at 2 threads and 0.71 s at 1; a 60 s line (100 steps) 7.1 s
+and 4.5 s. Results are the same bits at any count (row-independent products, checked by
+``tests/test_engine_threads.py``). The audio encoder (large products) keeps the process's setting;
+more cores are used by running more lines at once (``synthesize_many``, ``difface batch``, Dask).
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+
+import torch
+
+ENV = "DIFFACE_SAMPLING_THREADS"
+DEFAULT = 1
+
+
+def sampling_threads() -> int:
+    """The thread count of the denoising loops (``$DIFFACE_SAMPLING_THREADS``, default 1)."""
+    raw = os.environ.get(ENV, "").strip()
+    if not raw:
+        return DEFAULT
+    try:
+        value = int(raw)
+    except ValueError:
+        value = 0
+    if value < 1:
+        from difface_usd.errors import DiffaceError
+
+        raise DiffaceError(f"${ENV} must be a whole number >= 1, got {raw!r}")
+    return value
+
+
+@contextlib.contextmanager
+def threads_for_sampling():
+    """Run the block with ``sampling_threads()`` intra-op threads, then restore the caller's count.
+
+    torch's count is per calling thread under OpenMP, so shot threads of ``difface batch`` that
+    wait meanwhile are not affected."""
+    before, wanted = torch.get_num_threads(), sampling_threads()
+    if wanted == before:
+        yield
+        return
+    torch.set_num_threads(wanted)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

@@ -1,0 +1,90 @@
+"""Denoising loops run single-threaded (engine/threads.py); audio is encoded once per clip."""
+import numpy as np
+import pytest
+import torch
+
+from difface_usd.engine import api
+from difface_usd.engine.api import load_models, synthesize
+from difface_usd.engine.audio import clear_memory_cache, clip_config, get_encoder
+from difface_usd.engine.threads import ENV
+from difface_usd.errors import DiffaceError
+
+SR = 16000
+
+
+def _speech_like(seconds, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(seconds * SR)) / SR
+    return ((0.3 + 0.3 * np.sin(2 * np.pi * 3 * t)) * np.sin(2 * np.pi * rng.uniform(120, 200) * t)
+            ).astype(np.float32), SR
+
+
+@pytest.fixture
+def two_threads():
+    torch.set_num_threads(2)      # the conftest resets it to 1 afterwards
+    yield
+
+
+def test_loops_run_at_the_sampling_count_and_the_caller_keeps_its_own(tiny_model, monkeypatch, two_threads):
+    seen = {"sample": [], "encode": []}
+    from difface_usd.engine import audio
+
+    real_sample, real_encode = api.sample_many, audio.encode_clip
+
+    def sample_spy(*args, **kwargs):
+        seen["sample"].append(torch.get_num_threads())
+        return real_sample(*args, **kwargs)
+
+    def encode_spy(*args, **kwargs):
+        seen["encode"].append(torch.get_num_threads())
+        return real_encode(*args, **kwargs)
+
+    monkeypatch.setattr(api, "sample_many", sample_spy)
+    monkeypatch.setattr(audio, "encode_clip", encode_spy)
+    synthesize(_speech_like(0.5), model=tiny_model, steps=2, sampler="ddim")
+    assert set(seen["sample"]) == {1} and seen["encode"] and set(seen["encode"]) == {2}
+    assert torch.get_num_threads() == 2
+    monkeypatch.setenv(ENV, "2")
+    seen["sample"].clear()
+    synthesize(_speech_like(0.5), model=tiny_model, steps=2, sampler="ddim")
+    assert set(seen["sample"]) == {2}
+
+
+@pytest.mark.parametrize("shipped", [False, True])
+def test_same_bits_at_any_sampling_thread_count(tiny_model, shipped, monkeypatch, two_threads):
+    models = load_models(None if shipped else tiny_model)
+    audio = _speech_like(1.3, seed=3)
+    one = synthesize(audio, model=models, steps=3, sampler="ddpm", guidance=0.5, seed=7, samples=2)
+    monkeypatch.setenv(ENV, "2")
+    two = synthesize(audio, model=models, steps=3, sampler="ddpm", guidance=0.5, seed=7, samples=2)
+    assert np.array_equal(one.face, two.face) and np.array_equal(one.head, two.head)
+
+
+@pytest.mark.parametrize("raw", ["0", "-1", "two", "1.5"])
+def test_a_bad_sampling_thread_count_is_one_clear_error(tiny_model, monkeypatch, raw):
+    monkeypatch.setenv(ENV, raw)
+    with pytest.raises(DiffaceError, match=f"DIFFACE_SAMPLING_THREADS must be a whole number >= 1, got '{raw}'"):
+        synthesize(_speech_like(0.5), model=tiny_model, steps=1)
+
+
+def test_face_and_head_share_one_whisper_encoding_where_their_windows_agree():
+    """The shipped face (hop 25) and head (hop 10, speech 12 s) encoders give the same features for
+    a clip that fits one window, so a short line is encoded once; a line over 12 s twice."""
+    models = load_models()
+    face, head = (get_encoder(*models.get(p).encoder_spec[:1], **models.get(p).encoder_spec[1]) for p in api.PARTS)
+    for seconds, shared in [(2.0, True), (11.99, True), (12.01, False), (40.0, False)]:
+        n = int(seconds * SR)
+        assert (clip_config(face, n, SR) == clip_config(head, n, SR)) is shared, seconds
+    from difface_usd.engine.audio import whisper
+
+    calls = []
+    real = whisper.WhisperTinyEnEncoder.features_50hz
+    whisper.WhisperTinyEnEncoder.features_50hz = lambda self, *a: calls.append(1) or real(self, *a)
+    try:
+        clear_memory_cache()
+        synthesize(_speech_like(2.0), model=models, steps=1, sampler="ddim")
+        assert len(calls) == 1
+        short = _speech_like(2.0)[0]
+        assert torch.equal(face.encode(short, SR, 60), head.encode(short, SR, 60))
+    finally:
+        whisper.WhisperTinyEnEncoder.features_50hz = real
