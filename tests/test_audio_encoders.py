@@ -179,3 +179,22 @@ def test_whisper_speech_windows_pad_like_short_clips(whisper):
     torch.testing.assert_close(feats[:500], alone[:500], atol=1e-5, rtol=0)   # before the first fade
     with pytest.raises(ValueError):
         get_encoder("whisper-tiny.en", hop_s=12.0, speech_s=12.0)
+
+
+def test_whisper_bfloat16_is_a_recorded_setting_close_to_float32(whisper):
+    """precision: bfloat16 runs the network under CPU autocast; it is part of the config (and so
+    of every cache key), float32 features come back, about 1 % from float32's."""
+    from difface_usd.engine.audio import clip_config
+
+    bf16 = get_encoder("whisper-tiny.en", precision="bfloat16")
+    assert bf16.config() == {"window_s": 30.0, "hop_s": 25.0, "precision": "bfloat16"}
+    assert clip_config(bf16, 16000, 16000) == {"window_s": 30.0, "precision": "bfloat16", "one_window": True}
+    assert clip_config(whisper, 16000, 16000) == {"window_s": 30.0, "one_window": True}
+    sr = 16000
+    x = babble(sr, 3.0, seed=5)
+    ref, low = whisper.features_50hz(x, sr), bf16.features_50hz(x, sr)
+    assert low.dtype == torch.float32 and low.shape == ref.shape
+    rel = float((low - ref).norm() / ref.norm())
+    assert 0 < rel < 0.03
+    with pytest.raises(ValueError, match="precision must be one of"):
+        get_encoder("whisper-tiny.en", precision="int8")

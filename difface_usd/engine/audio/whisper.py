@@ -24,6 +24,7 @@ from difface_usd.errors import ModelError
 
 FEATURE_RATE = WHISPER_SR / WHISPER_HOP / 2     # 50 Hz after the stride-2 conv
 WINDOW_S = 30.0
+PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
 
 # CTranslate2 dtype codes (model.bin format, binary version 6)
 _CT2_DTYPES = {0: np.float32, 1: np.int8, 2: np.int16, 3: np.int32, 4: np.float16}
@@ -150,10 +151,16 @@ class WhisperTinyEnEncoder:
     feature_dim = 384
 
     def __init__(self, model_path: str | None = None, window_s: float = WINDOW_S, hop_s: float = 25.0,
-                 batch: int = 4, speech_s: float | None = None):
+                 batch: int = 4, speech_s: float | None = None, precision: str = "float32"):
         if not 0 < hop_s < (speech_s or window_s) <= window_s <= WINDOW_S:
             raise ValueError(f"need 0 < hop_s < speech_s <= window_s <= {WINDOW_S}, got hop {hop_s}, "
                              f"speech {speech_s}, window {window_s}")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {sorted(PRECISIONS)}, got {precision!r}")
+        # bfloat16: the network's products under CPU autocast (AMX / AVX-512-BF16 run them 2-3x
+        # faster than float32; features move ~1 %, see docs/farm.md). A checkpoint setting, so
+        # every machine computes the same thing; older CPUs emulate it, slower.
+        self.precision = precision
         self.model_path = str(model_path) if model_path else None
         self.window_s, self.hop_s, self.batch = float(window_s), float(hop_s), int(batch)
         # speech_s: seconds of audio per window, the rest zero-padded as a short clip is. A window
@@ -166,6 +173,12 @@ class WhisperTinyEnEncoder:
     def network(self) -> WhisperAudioEncoder:
         return _load_network(self.model_path or str(default_model_path()))
 
+    def _run(self, mels: torch.Tensor) -> torch.Tensor:
+        """The network on ``[B, 80, 3000]`` log-mels at this encoder's precision; float32 out."""
+        dtype = PRECISIONS[self.precision]
+        with torch.inference_mode(), torch.autocast("cpu", dtype=dtype or torch.bfloat16, enabled=dtype is not None):
+            return self.network(mels).float()
+
     def features_50hz(self, samples: np.ndarray, sample_rate: int) -> torch.Tensor:
         """Whisper features ``[ceil(duration * 50), 384]`` of the whole clip, windowed and cross-faded."""
         x16 = resample(samples, sample_rate, WHISPER_SR)
@@ -177,12 +190,10 @@ class WhisperTinyEnEncoder:
         pad_to = max(win_mel, 2 * math.ceil(len(x16) / (2 * WHISPER_HOP))) * WHISPER_HOP
         mel = torch.from_numpy(whisper_log_mel(x16, pad_to=pad_to))          # [80, T] at 100 Hz, T even
         starts = plan_windows(mel.shape[1], win_mel, hop_mel)
-        net = self.network
         chunks = []
-        with torch.inference_mode():
-            for i in range(0, len(starts), self.batch):
-                group = torch.stack([mel[:, s:s + win_mel] for s in starts[i:i + self.batch]])
-                chunks.extend(net(group).unbind(0))
+        for i in range(0, len(starts), self.batch):
+            group = torch.stack([mel[:, s:s + win_mel] for s in starts[i:i + self.batch]])
+            chunks.extend(self._run(group).unbind(0))
         total = math.ceil(mel.shape[1] / 2)
         fade = (win_mel - hop_mel) // 2            # the whole overlap, in 50 Hz features
         features = crossfade(chunks, [s // 2 for s in starts], total, fade)
@@ -197,11 +208,9 @@ class WhisperTinyEnEncoder:
         starts = plan_windows(n_mel, speech_mel, hop_mel)
         mels = [torch.from_numpy(whisper_log_mel(x16[s * WHISPER_HOP:(s + speech_mel) * WHISPER_HOP], pad_to=pad_to))
                 for s in starts]
-        net = self.network
         chunks = []
-        with torch.inference_mode():
-            for i in range(0, len(mels), self.batch):
-                chunks.extend(f[: speech_mel // 2] for f in net(torch.stack(mels[i:i + self.batch])).unbind(0))
+        for i in range(0, len(mels), self.batch):
+            chunks.extend(f[: speech_mel // 2] for f in self._run(torch.stack(mels[i:i + self.batch])).unbind(0))
         features = crossfade(chunks, [s // 2 for s in starts], n_mel // 2, (speech_mel - hop_mel) // 2)
         return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
 
@@ -214,10 +223,8 @@ class WhisperTinyEnEncoder:
         one_window = 2 * math.ceil(n16 / (2 * WHISPER_HOP)) <= 2 * round(self.window_s * FEATURE_RATE)
         if not (plain and one_window):
             return self.config()
-        cfg = {"window_s": self.window_s, "one_window": True}
-        if self.model_path:
-            cfg["model_path"] = self.model_path
-        return cfg
+        cfg = {k: v for k, v in self.config().items() if k not in ("hop_s", "speech_s")}
+        return {**cfg, "one_window": True}
 
     def encode(self, samples: np.ndarray, sample_rate: int, n_frames: int) -> torch.Tensor:
         features = self.features_50hz(samples, sample_rate)
@@ -229,6 +236,8 @@ class WhisperTinyEnEncoder:
         cfg = {"window_s": self.window_s, "hop_s": self.hop_s}
         if self.speech_s is not None:
             cfg["speech_s"] = self.speech_s
+        if self.precision != "float32":      # absent for float32: older checkpoints and caches stay valid
+            cfg["precision"] = self.precision
         if self.model_path:
             cfg["model_path"] = self.model_path
         return cfg
