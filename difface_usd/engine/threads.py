@@ -2,9 +2,9 @@
 
 A denoising step is a few dozen small matrix products (64-256 channels over a few hundred rows).
 Split over threads, each pays the wake-up and hand-off of the thread pool, which costs more than
-the arithmetic it shares: measured on a 2-core Xeon (shipped models, DDPM-500, CFG 0.5), a 2 s
-line's face + head loops took 2.64 s at 2 threads and 0.71 s at 1; a 60 s line (100 steps) 7.1 s
-and 4.5 s. Results are the same bits at any count (row-independent products, checked by
+the arithmetic it shares. ``benchmarks/bench_threads.py`` on a 2-core Xeon (shipped models,
+DDPM-500, CFG 0.5, face + head loops, load average 3.5): a 2 s line 0.87 s at 1 thread and 1.81 s
+at 2; a 60 s line 17.9 s and 22.2 s. Results are the same bits at any count (checked by
 ``tests/test_engine_threads.py``). The audio encoder (large products) keeps the process's setting;
 more cores are used by running more lines at once (``synthesize_many``, ``difface batch``, Dask).
 """
