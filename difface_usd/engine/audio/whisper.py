@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import struct
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
@@ -146,6 +147,17 @@ def _load_network(path: str) -> WhisperAudioEncoder:
     return WhisperAudioEncoder().load_ctranslate2(read_ctranslate2_model(path))
 
 
+@dataclass
+class _Windows:
+    """Log-mel windows of one clip and how their encodings cross-fade (in 50 Hz features)."""
+
+    mels: list[torch.Tensor]     # [80, 3000] each
+    starts: list[int]            # first mel frame of each window in the clip
+    keep: int                    # leading features of each window that hold the clip's audio
+    total: int                   # features of the cross-faded whole
+    fade: int                    # the overlap of neighbouring windows
+
+
 class WhisperTinyEnEncoder:
     name = "whisper-tiny.en"
     feature_dim = 384
@@ -182,37 +194,36 @@ class WhisperTinyEnEncoder:
     def features_50hz(self, samples: np.ndarray, sample_rate: int) -> torch.Tensor:
         """Whisper features ``[ceil(duration * 50), 384]`` of the whole clip, windowed and cross-faded."""
         x16 = resample(samples, sample_rate, WHISPER_SR)
-        if self.speech_s is not None and len(x16) > self.speech_s * WHISPER_SR:
-            return self._padded_windows(x16)
+        padded = self.speech_s is not None and len(x16) > self.speech_s * WHISPER_SR
+        windows = self._speech_windows(x16) if padded else self._audio_windows(x16)
+        chunks = []
+        for i in range(0, len(windows.mels), self.batch):
+            out = self._run(torch.stack(windows.mels[i:i + self.batch]))
+            chunks.extend(f[: windows.keep] for f in out.unbind(0))
+        features = crossfade(chunks, [s // 2 for s in windows.starts], windows.total, windows.fade)
+        return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
+
+    def _audio_windows(self, x16: np.ndarray) -> "_Windows":
+        """Windows of ``window_s`` of the clip every ``hop_s`` (a short clip zero-padded to one)."""
         # window, hop and clip length in even numbers of mel frames, so that every window's stride-2
         # conv lands on the clip's 50 Hz grid (an odd start would shift that window by 10 ms)
         win_mel, hop_mel = 2 * round(self.window_s * FEATURE_RATE), 2 * round(self.hop_s * FEATURE_RATE)
         pad_to = max(win_mel, 2 * math.ceil(len(x16) / (2 * WHISPER_HOP))) * WHISPER_HOP
         mel = torch.from_numpy(whisper_log_mel(x16, pad_to=pad_to))          # [80, T] at 100 Hz, T even
         starts = plan_windows(mel.shape[1], win_mel, hop_mel)
-        chunks = []
-        for i in range(0, len(starts), self.batch):
-            group = torch.stack([mel[:, s:s + win_mel] for s in starts[i:i + self.batch]])
-            chunks.extend(self._run(group).unbind(0))
-        total = math.ceil(mel.shape[1] / 2)
-        fade = (win_mel - hop_mel) // 2            # the whole overlap, in 50 Hz features
-        features = crossfade(chunks, [s // 2 for s in starts], total, fade)
-        return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
+        return _Windows([mel[:, s:s + win_mel] for s in starts], starts, keep=win_mel // 2,
+                        total=math.ceil(mel.shape[1] / 2), fade=(win_mel - hop_mel) // 2)
 
-    def _padded_windows(self, x16: np.ndarray) -> torch.Tensor:
+    def _speech_windows(self, x16: np.ndarray) -> "_Windows":
         """Windows of ``speech_s`` of audio every ``hop_s``, each zero-padded to ``window_s`` before
-        its log-mel (as a short clip is), encoded, cut to its audio and cross-faded."""
+        its log-mel (as a short clip is) and cut back to its audio after encoding."""
         speech_mel, hop_mel = 2 * round(self.speech_s * FEATURE_RATE), 2 * round(self.hop_s * FEATURE_RATE)
         pad_to = 2 * round(self.window_s * FEATURE_RATE) * WHISPER_HOP
         n_mel = 2 * math.ceil(len(x16) / (2 * WHISPER_HOP))
         starts = plan_windows(n_mel, speech_mel, hop_mel)
         mels = [torch.from_numpy(whisper_log_mel(x16[s * WHISPER_HOP:(s + speech_mel) * WHISPER_HOP], pad_to=pad_to))
                 for s in starts]
-        chunks = []
-        for i in range(0, len(mels), self.batch):
-            chunks.extend(f[: speech_mel // 2] for f in self._run(torch.stack(mels[i:i + self.batch])).unbind(0))
-        features = crossfade(chunks, [s // 2 for s in starts], n_mel // 2, (speech_mel - hop_mel) // 2)
-        return features[: math.ceil(len(x16) / WHISPER_HOP / 2)]
+        return _Windows(mels, starts, keep=speech_mel // 2, total=n_mel // 2, fade=(speech_mel - hop_mel) // 2)
 
     def clip_config(self, n_samples: int, sample_rate: int) -> dict:
         """``config()`` narrowed to what this clip's features depend on: a clip encoded as one
