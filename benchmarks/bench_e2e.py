@@ -2,20 +2,29 @@
 
     .venv/bin/python benchmarks/bench_e2e.py [--only lines,batch,dask] [--rounds 3] [--threads 2]
         [--lengths 2,4,10,60] [--batch-lines 20] [--dask-shots 8] [--against /work/main]
+        [--official DIR [--official-steps 500] [--official-frames cover|script]]
 
 * ``lines``: seconds of compute per second of audio of ``synthesize()`` with warm models (loaded
   once, as a batch worker holds them; the audio-feature cache is cleared before every call, so
   Whisper runs each time), shipped models, DDPM-500 at s = 0.5 and DDIM-50, speech input. Each
   round is a fresh process; rounds interleave every setting (and, with ``--against DIR``, this
   checkout with another, e.g. the code before a change); medians are printed.
+* ``--official DIR`` (with ``lines``): also the official 3DiFACE release from a checkout of it
+  (github bala1144/3DiFACE; imported from DIR at run time, never vendored), random weights, its own
+  sampling path (wav2vec2, face DDPM at s = 0.5 through its ClassifierFreeSampleModel, head DDPM), built
+  once per round in a fresh process and warmed (see benchmarks/official_release.py for the network
+  sizes chosen and the frame rounding); its rounds interleave with ours (which goes first alternates),
+  and a table of official s/s, ours at DDPM-500 and DDIM-50 and the ratios (official / ours), medians,
+  is printed. ``--official-steps`` lowers the official step count for a smoke run: the table then says
+  what ran and extrapolates nothing. ``--lengths`` defaults to 2,4 with ``--official`` (an official
+  call costs minutes).
 * ``batch``: ``--batch-lines`` lines of 1-6 s (shots with the default head): one ``difface process``
   per shot (a new process each, as a farm wrapper runs it) against one ``difface batch`` call
   (models loaded once, lines denoised together), in lines per minute; model defaults (DDPM-500).
 * ``dask``: ``--dask-shots`` shots of 2 s on a LocalCluster of 1 and of 2 single-threaded workers
   (workers started, models and Whisper loaded before the clock starts), model defaults (DDPM-500).
 
-Every figure is measured when the script runs; nothing is asserted. The official release is not
-run here (see docs/farm.md).
+Every figure is measured when the script runs; nothing is asserted.
 """
 from __future__ import annotations
 
@@ -86,14 +95,32 @@ def _child_round(root: str, lengths: list[float], rnd: int, threads: int) -> dic
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | None) -> None:
-    """Rounds interleave every length and setting (and, with ``against``, the two checkouts)."""
+def _official_round(rnd: int, *, lengths: list[float], threads: int, official: dict) -> dict[str, dict]:
+    """A round of the official release in a fresh process (benchmarks/official_release.py)."""
+    cmd = [sys.executable, str(Path(__file__).with_name("official_release.py")), "--official", official["dir"],
+           "--lengths", ",".join(f"{x:g}" for x in lengths), "--steps", str(official["steps"]),
+           "--frames", official["frames"], "--threads", str(threads), "--offset", str(rnd), "--json"]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if out.returncode != 0:
+        raise SystemExit(f"official round failed: {out.stderr[-800:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | None, *,
+                official: dict | None = None) -> None:
+    """Rounds interleave every length and setting (and, with ``against``, the two checkouts; with
+    ``official``, the official release, going first in odd rounds)."""
     roots = [str(ROOT)] + ([against] if against else [])
     times: dict[str, dict[str, list[float]]] = {r: {} for r in roots}
+    runs: list[dict[str, dict]] = []
     for rnd in range(rounds):
-        for root in roots:
-            for key, value in _child_round(root, lengths, rnd, threads).items():
-                times[root].setdefault(key, []).append(value)
+        order = roots + (["official"] if official else [])
+        for who in (order[::-1] if rnd % 2 else order):
+            if who == "official":
+                runs.append(_official_round(rnd, lengths=lengths, threads=threads, official=official))
+                continue
+            for key, value in _child_round(who, lengths, rnd, threads).items():
+                times[who].setdefault(key, []).append(value)
     print(f"synthesize(), warm shipped models, s = 0.5, speech, median of {rounds} interleaved rounds "
           "(s compute per s audio; Whisper + face + head):")
     head = " ".join(f"{f'{s.upper()}-{n}':>12}" for s, n in SETTINGS)
@@ -107,6 +134,27 @@ def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | 
             line += "   | " + " ".join(f"{v:>12.4f}" for v in row[1]) + "   | " + " ".join(
                 f"{b / a:>5.2f}x" for a, b in zip(row[0], row[1]))
         print(line)
+    if official:
+        print_official(lengths, ours=times[str(ROOT)], runs=runs, official=official)
+
+
+def print_official(lengths: list[float], *, ours: dict[str, list[float]], runs: list[dict[str, dict]],
+                   official: dict) -> None:
+    """The official release beside this checkout's ``synthesize()``: medians over the rounds."""
+    steps, frames = official["steps"], {f"{s:g}": runs[0][f"{s:g}"]["frames"] for s in lengths}
+    print(f"official 3DiFACE release ({official['dir']}), random weights, DDPM-{steps} face at s = 0.5 + head DDPM-"
+          f"{steps}, frames {official['frames']!r} ({', '.join(f'{k} s: {v}' for k, v in frames.items())}), "
+          f"vs synthesize() above, median of {len(runs)} interleaved rounds (s compute per s audio; ratio = "
+          "official / difface):")
+    if steps != 500:
+        print(f"  (smoke run: the official release ran DDPM-{steps}, not the paper's 500; the ratios are against "
+              f"that DDPM-{steps} as run, nothing extrapolated)")
+    print(f"{'audio':>7} {f'official DDPM-{steps}':>20} {'difface DDPM-500':>17} {'ratio':>9} "
+          f"{'difface DDIM-50':>16} {'ratio':>9}")
+    for sec in lengths:
+        theirs = statistics.median(r[f"{sec:g}"]["s_per_s"] for r in runs)
+        ddpm, ddim = (statistics.median(ours[f"{sec:g}/{s}/{n}"]) for s, n in SETTINGS)
+        print(f"{sec:>6g}s {theirs:>20.2f} {ddpm:>17.4f} {theirs / ddpm:>8.1f}x {ddim:>16.4f} {theirs / ddim:>8.1f}x")
 
 
 def make_shots(folder: Path, lengths: list[float]) -> list[Path]:
@@ -228,24 +276,38 @@ def main() -> None:
     ap.add_argument("--only", default="lines,batch,dask")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--lengths", default="2,4,10,60")
+    ap.add_argument("--lengths", help="seconds, comma-separated (default 2,4,10,60; 2,4 with --official)")
     ap.add_argument("--batch-lines", type=int, default=20)
     ap.add_argument("--dask-shots", type=int, default=8)
     ap.add_argument("--against", metavar="DIR", help="also time another difface checkout (e.g. the main branch)")
+    ap.add_argument("--official", metavar="DIR", help="also time the official 3DiFACE release from a checkout of it")
+    ap.add_argument("--official-steps", type=int, default=500, help="its DDPM steps (lower only for a smoke run)")
+    ap.add_argument("--official-frames", choices=("cover", "script"), default="cover",
+                    help="cover: the whole line, padded to 32-frame multiples; script: its script's cut")
     ap.add_argument("--child-root", help=argparse.SUPPRESS)
     ap.add_argument("--child-round", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    args.lengths = args.lengths or ("2,4" if args.official else "2,4,10,60")
     import torch
 
     torch.set_num_threads(args.threads)
     if args.child_root:
         print(json.dumps(time_lines([float(x) for x in args.lengths.split(",")], args.child_round)))
         return
+    only = set(args.only.split(","))
+    official = None
+    if args.official:
+        from official_release import MIN_STEPS, check_checkout
+
+        if "lines" not in only or args.official_steps < MIN_STEPS:
+            raise SystemExit(f"--official needs --only to include lines and --official-steps >= {MIN_STEPS}")
+        official = {"dir": str(check_checkout(args.official)), "steps": args.official_steps,
+                    "frames": args.official_frames}
     print(f"difface end-to-end benchmark: torch {torch.__version__}, {args.threads} threads, "
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
-    only = set(args.only.split(","))
     if "lines" in only:
-        bench_lines([float(x) for x in args.lengths.split(",")], args.rounds, args.threads, args.against)
+        bench_lines([float(x) for x in args.lengths.split(",")], args.rounds, args.threads, args.against,
+                    official=official)
     if "batch" in only:
         bench_batch(args.batch_lines, args.threads)
     if "dask" in only:
