@@ -8,7 +8,8 @@ and a task killed mid-way leaves the old layer or none, never part of one. A fai
 
 Locally, shots run in threads that hand their lines to one ``BatchingEngine``: once every running
 shot waits on the engine, all their lines are denoised in one ``synthesize_many`` loop (results
-bit-identical to processing each shot alone).
+bit-identical to processing each shot alone). With ``processes > 1`` the shots are shared out over
+that many spawned worker processes, each batching its own share.
 """
 from __future__ import annotations
 
@@ -192,9 +193,22 @@ class BatchingEngine:
                     slot["error"] = exc
 
 
-def run_local(tasks: list[ShotTask], *, workers: int = 8,
+def run_local(tasks: list[ShotTask], *, workers: int = 8, processes: int = 1,
               on_done: Callable[[ShotResult], None] | None = None) -> list[ShotResult]:
-    """Run ``tasks`` in this process, ``workers`` shots at a time, their lines batched."""
+    """Run ``tasks`` on this machine, ``workers`` shots at a time per process, their lines batched.
+
+    ``processes > 1`` splits the shots over that many worker processes (each loads the models once
+    and batches its own shots' lines): the denoising loops run on one thread each
+    (engine/threads.py), so more cores take more processes. Results are the same bytes either way.
+    """
+    processes = max(1, min(processes, len(tasks)))
+    if processes == 1:
+        return _run_in_threads(tasks, workers=workers, on_done=on_done)
+    return _run_in_processes(tasks, workers=workers, processes=processes, on_done=on_done)
+
+
+def _run_in_threads(tasks: list[ShotTask], *, workers: int,
+                    on_done: Callable[[ShotResult], None] | None) -> list[ShotResult]:
     engine = BatchingEngine()
 
     def one(task: ShotTask) -> ShotResult:
@@ -209,6 +223,53 @@ def run_local(tasks: list[ShotTask], *, workers: int = 8,
 
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         return list(pool.map(one, tasks))
+
+
+def _process_share(tasks: list[ShotTask], workers: int, threads: int, events) -> None:
+    """One worker process's shots; ``events`` gets each result as it is done."""
+    import torch
+
+    torch.set_num_threads(threads)
+    _run_in_threads(tasks, workers=workers, on_done=events.put)
+
+
+def _run_in_processes(tasks: list[ShotTask], *, workers: int, processes: int,
+                      on_done: Callable[[ShotResult], None] | None) -> list[ShotResult]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn, not fork: a forked child of a process whose OpenMP pool has started can hang in it
+    context = multiprocessing.get_context("spawn")
+    shares = [tasks[i::processes] for i in range(processes)]        # round robin keeps lengths mixed
+    threads = max(1, len(os.sched_getaffinity(0)) // processes)
+    seen: dict[str, ShotResult] = {}
+    lost = None
+    with context.Manager() as manager, ProcessPoolExecutor(processes, mp_context=context) as pool:
+        events = manager.Queue()
+        relay = threading.Thread(target=_relay, args=(events, seen, on_done), daemon=True)
+        relay.start()
+        futures = [pool.submit(_process_share, share, workers, threads, events) for share in shares]
+        for future in futures:
+            try:
+                future.result()
+            except Exception as exc:  # noqa: BLE001 - a worker process died: its unfinished shots fail
+                lost = f"worker process failed ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        events.put(None)
+        relay.join()
+    for task in tasks:
+        if task.stage not in seen:
+            seen[task.stage] = _failed(task, lost or "worker process returned no result")
+            if on_done:
+                on_done(seen[task.stage])
+    return [seen[t.stage] for t in tasks]
+
+
+def _relay(events, seen: dict, on_done: Callable[[ShotResult], None] | None) -> None:
+    """Results from the worker processes, as they come, until the None that ends them."""
+    while (result := events.get()) is not None:
+        seen[result.stage] = result
+        if on_done:
+            on_done(result)
 
 
 def write_logs(results: list[ShotResult], folder: str | os.PathLike) -> None:

@@ -110,6 +110,21 @@ def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path
     assert [r.status for r in again] == ["unchanged"] * 3
 
 
+def test_local_batch_over_processes_is_byte_identical_and_reports_every_shot(tmp_path, tiny_model):
+    """processes=2: the shots are shared out over two spawned worker processes; same bytes as
+    sequential runs, each shot reported once (the progress bar's feed), results in task order."""
+    shots = _shots(tmp_path)
+    expected = _sequential(shots, tiny_model)
+    tasks = batch.make_tasks([str(s) for s in shots], model=str(tiny_model), sampler="ddpm", steps=4, force=True)
+    reported = []
+    results = batch.run_local(tasks, workers=3, processes=2, on_done=reported.append)
+    assert [r.stage for r in results] == [t.stage for t in tasks]
+    assert [r.status for r in results] == ["written"] * 3, [r.error for r in results]
+    assert sorted(r.stage for r in reported) == sorted(t.stage for t in tasks)
+    assert len({r.worker for r in results}) == 2                   # two processes did the work
+    assert _outputs(shots) == expected
+
+
 def _cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "difface_cli.main", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd)

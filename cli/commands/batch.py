@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 
@@ -30,13 +31,15 @@ def _failure_table(results) -> None:
               help="local: this process, lines batched; dask: a Dask cluster.")
 @click.option("--scheduler", metavar="ADDR", help="Existing Dask scheduler (default: a LocalCluster).")
 @click.option("--workers", type=click.IntRange(min=1), default=None,
-              help="Shots at a time (local, default 8) or LocalCluster workers (dask, default 2).")
+              help="Shots at a time per process (local, default 8) or LocalCluster workers (dask, default 2).")
+@click.option("--processes", type=click.IntRange(min=1), default=None,
+              help="local: worker processes sharing the shots (default: one per CPU of this process).")
 @click.option("--log-dir", type=click.Path(file_okay=False), default="difface-batch-logs", show_default=True,
               help="One JSON log per shot.")
 @click.option("--output", "-o", type=click.Path(dir_okay=False), help="Result layer (a single shot only).")
 @sampling_options
 @click.option("--force", is_flag=True, help="Synthesize even when the request hash is unchanged.")
-def command(shots, manifest, executor, scheduler, workers, log_dir, output, model, samples, seed, steps,
+def command(shots, manifest, executor, scheduler, workers, processes, log_dir, output, model, samples, seed, steps,
             sampler, guidance, as_json, force):
     """Process every shot as one idempotent task; a failing shot does not stop the others.
 
@@ -48,6 +51,8 @@ def command(shots, manifest, executor, scheduler, workers, log_dir, output, mode
     stages = batch.shot_list(shots, manifest)
     if scheduler and executor != "dask":
         raise DiffaceError("--scheduler needs --executor dask")
+    if processes and executor != "local":
+        raise DiffaceError("--processes is for --executor local (Dask workers are --workers)")
     tasks = batch.make_tasks(stages, output=output, force=force, model=model, samples=samples, seed=seed,
                              steps=steps, sampler=sampler, guidance=guidance)
     clock = time.perf_counter()
@@ -55,7 +60,8 @@ def command(shots, manifest, executor, scheduler, workers, log_dir, output, mode
         if executor == "dask":
             results = batch.run_dask(tasks, scheduler=scheduler, workers=workers or 2, on_done=on_done)
         else:
-            results = batch.run_local(tasks, workers=workers or 8, on_done=on_done)
+            results = batch.run_local(tasks, workers=workers or 8, on_done=on_done,
+                                      processes=processes or len(os.sched_getaffinity(0)))
     batch.write_logs(results, log_dir)
     report = batch.summary(results, time.perf_counter() - clock)
     if as_json:
