@@ -191,13 +191,17 @@ def bench_batch(n_lines: int, threads: int) -> None:
         for shot in shots:
             _difface("process", shot, "--json", "--force")
         one_by_one = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        _difface("batch", *shots, "--json", "--force", "--log-dir", Path(tmp) / "logs")
-        batched = time.perf_counter() - t0
+        batched = {}
+        for processes in (1, len(os.sched_getaffinity(0))):
+            t0 = time.perf_counter()
+            _difface("batch", *shots, "--json", "--force", "--log-dir", Path(tmp) / "logs",
+                     "--processes", str(processes))
+            batched[processes] = time.perf_counter() - t0
     print(f"{n_lines} lines of 1-6 s ({sum(lengths):.1f} s of audio), model defaults (DDPM-500), {threads} threads:")
     print(f"  one difface process per shot: {one_by_one:7.1f} s = {60 * n_lines / one_by_one:6.1f} lines/min")
-    print(f"  one difface batch call:       {batched:7.1f} s = {60 * n_lines / batched:6.1f} lines/min "
-          f"({one_by_one / batched:.2f}x)")
+    for processes, seconds in batched.items():
+        print(f"  one difface batch call, {processes} process(es): {seconds:7.1f} s = "
+              f"{60 * n_lines / seconds:6.1f} lines/min ({one_by_one / seconds:.2f}x)")
 
 
 def _warm_worker() -> int:
