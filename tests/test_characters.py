@@ -21,6 +21,20 @@ def small():
     return c, bind(_mesh(c.name, c.points, c.faces))
 
 
+@pytest.fixture(scope="module")
+def stylised():
+    c = make.stylised()
+    return c, bind(_mesh(c.name, c.points, c.faces))
+
+
+def _squash(rest, posed, faces):
+    """Largest edge shortening factor over ``faces``."""
+    def lengths(p):
+        a, b, c = (p[faces[:, k]].astype(np.float64) for k in range(3))
+        return np.stack([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1), np.linalg.norm(a - c, axis=1)], 1)
+    return float((lengths(rest) / lengths(posed)).max())
+
+
 def _pose(**weights):
     head = default_head()
     w = np.zeros(len(head.blendshapes), np.float32)
@@ -65,6 +79,30 @@ def test_a_turning_triangle_turns_the_normal_offset_with_it(small):
     assert err.max() < 1e-4
     far = full & (np.abs(b.offsets) > 1e-4)
     assert far.sum() > 10
+
+
+def test_vertices_bound_across_a_crease_find_the_triangle_that_holds_them(stylised):
+    """The stylised head's wider mouth puts its corners over the template's mouth-corner crease:
+    bound to the closest triangle they would project far outside it and fade (0.6 of the motion
+    beside neighbours that move fully: flipped triangles at every smile). A triangle that holds
+    the projection, a millimetre farther, binds them at full weight."""
+    from difface_usd.characters.binding import _inside
+
+    c, b = stylised
+    moving = b.weights > 0
+    assert _inside(b.barycentrics)[moving].min() == 1.0
+
+
+def test_a_long_offset_turns_with_the_skin_around_it(stylised):
+    """The stylised jaw is 13 mm longer: its chin's offsets turn with the template skin within
+    their own length, so the opening jaw does not squash the character's chin triangles."""
+    c, b = stylised
+    head = default_head()
+    q = np.linalg.norm(b.similarity.apply(b.rest) - (b._corners @ head.points), axis=1)
+    assert q.max() > 0.012
+    posed = b.transfer(_pose(jawOpen=0.7))
+    faces = c.faces[(b.weights > 0)[c.faces].all(axis=1)]
+    assert _squash(c.points, posed, faces) < 3.0
 
 
 @pytest.mark.parametrize("axes,scale", [("y-up", 1.0), ("z-up", 100.0)])

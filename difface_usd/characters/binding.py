@@ -21,7 +21,7 @@ import trimesh
 from difface_usd.characters.alignment import Similarity, auto_align, landmark_align, refine
 from difface_usd.characters.fit import fit_template
 from difface_usd.characters.mesh import CharacterMesh
-from difface_usd.characters.regions import derive_regions, main_component_mask
+from difface_usd.characters.regions import component_labels, derive_regions, main_component_mask
 from difface_usd.characters.template import Template, default_template
 from difface_usd.errors import BindingError
 
@@ -31,8 +31,10 @@ FULL_WEIGHT, NO_WEIGHT = 0.004, 0.015   # m from the fitted template: full motio
 OUTSIDE_FULL, OUTSIDE_NONE = 0.25, 1.0  # barycentric overshoot: full motion up to here, none beyond
 MAX_CLOUD = 60_000          # character points used for the rigid alignment
 TURN_MIN = 5e-5             # m (template): offsets shorter than this are not turned (see Binding._operator)
+LONG_OFFSET = 0.004         # m: offsets past this turn with the skin around them, past twice it fully (Binding._spread)
 CHUNK_POINTS = 2_000_000    # character points transferred at once (frames x vertices: bounds memory)
 NEAR_TRIANGLES = 24         # candidates when the closest triangle faces the other way
+REBIND_REACH = 0.001        # m: a triangle this much farther that holds the projection beats one that does not
 REPORT_REGIONS = ("face", "lips", "jaw", "eyelids")
 
 
@@ -84,30 +86,63 @@ class Binding:
     @functools.cached_property
     def _operator(self) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix]:
         """(corner ids [3, T] of the template triangles whose frames are needed, ``A`` averaging
-        them onto the corners that turn, the sparse map ``[B | S]``): ``B`` blends corner motion;
-        ``S`` blends the corners' frame turns ``dR`` applied to each vertex's offset ``q`` from the
-        template (``sum_k b_k dR_k q``). Offsets under TURN_MIN are left out: turning them moves a
-        point by less than ``|dR| TURN_MIN`` (under 0.02 mm for a 20 degree turn)."""
-        faces, n = self.template_faces, len(self.template_points)
+        them onto the template vertices whose turn is read, the sparse map ``[B | S]``): ``B``
+        blends corner motion; ``S`` blends the vertices' frame turns ``dR`` applied to each vertex's
+        offset ``q`` from the template (``sum_k s_k dR_k q``, ``s`` from ``_spread``). Offsets under
+        TURN_MIN are left out: turning them moves a point by less than ``|dR| TURN_MIN`` (under
+        0.02 mm for a 20 degree turn)."""
+        faces = self.template_faces
         moving = np.flatnonzero(self.weights > 0)
         q = self.similarity.apply(self.rest[moving]) - (self._corners @ self.template_points)[moving]
         big = np.linalg.norm(q, axis=1) > TURN_MIN
         moving, q = moving[big], q[big]
-        corner = faces[self.triangles[moving]]                                  # [M, 3]
-        turning = np.unique(corner)                                             # corners whose turn is read
+        spread = self._spread(moving, q)                                        # [M, Vt]
+        turning = np.unique(spread.indices)                                     # vertices whose turn is read
         needed = np.flatnonzero(np.isin(faces, turning).any(axis=1))            # triangles around them
         rows = np.searchsorted(turning, faces[needed].ravel())
         inside = np.isin(faces[needed].ravel(), turning)
         incident = sp.csr_matrix((np.ones(int(inside.sum())), (rows[inside], np.repeat(np.arange(len(needed)), 3)[inside])),
                                  shape=(len(turning), len(needed)))
         average = sp.diags(1.0 / np.maximum(np.asarray(incident.sum(axis=1)).ravel(), 1.0)) @ incident
-        u, v = self.barycentrics[moving, 0], self.barycentrics[moving, 1]
-        values = np.stack([1 - u - v, u, v], axis=1)[:, :, None] * q[:, None, :]   # [M, corner k, j]
-        cols = 3 * np.searchsorted(turning, corner)[:, :, None] + np.arange(3)
-        turn = sp.csr_matrix((values.ravel(), (np.repeat(moving, 9), cols.ravel())),
+        entry = spread.tocoo()
+        values = entry.data[:, None] * q[entry.row]                             # [nnz, j]
+        cols = 3 * np.searchsorted(turning, entry.col)[:, None] + np.arange(3)
+        turn = sp.csr_matrix((values.ravel(), (np.repeat(moving[entry.row], 3), cols.ravel())),
                              shape=(self.vertex_count, 3 * len(turning)))
         return (np.ascontiguousarray(faces[needed].T), average.tocsr().astype(np.float32),
                 sp.hstack([self._corners, turn]).tocsr().astype(np.float32))
+
+    def _spread(self, moving: np.ndarray, q: np.ndarray) -> sp.csr_matrix:
+        """[M, Vt] weights of the template vertices whose turns turn each offset: the vertex's
+        triangle corners (barycentric), blended for an offset longer than LONG_OFFSET into a
+        Gaussian over the template skin of width ``|q|``. A long offset (a longer jaw: 13 mm under
+        the chin) turned by its own triangle's frame would follow a fold of the template's skin
+        its neighbours, bound a triangle away, do not share, and squash the character's triangles."""
+        corners = self._corners[moving]
+        length = np.linalg.norm(q, axis=1)
+        t = np.clip((length - LONG_OFFSET) / LONG_OFFSET, 0.0, 1.0)
+        mix = t * t * (3 - 2 * t)
+        long = np.flatnonzero(mix > 0)
+        if len(long) == 0:
+            return corners.tocsr()
+        from scipy.spatial import cKDTree
+
+        skin = np.flatnonzero(self._skin_vertices)
+        below = (corners @ self.template_points)[long]
+        near = cKDTree(self.template_points[skin]).query_ball_point(below, 2.0 * length[long])
+        rows = np.repeat(long, [len(n) for n in near])
+        cols = skin[np.concatenate(near).astype(np.int64)]
+        gauss = np.exp(-0.5 * np.sum((self.template_points[cols] - below[np.searchsorted(long, rows)]) ** 2, axis=1)
+                       / length[rows] ** 2)
+        gauss = sp.csr_matrix((gauss, (rows, cols)), shape=corners.shape)
+        gauss = sp.diags(1.0 / np.maximum(np.asarray(gauss.sum(axis=1)).ravel(), 1e-30)) @ gauss
+        return (sp.diags(1.0 - mix) @ corners + sp.diags(mix) @ gauss).tocsr()
+
+    @functools.cached_property
+    def _skin_vertices(self) -> np.ndarray:
+        """[Vt] bool: the template's connected part the character is bound to (not eyes or teeth)."""
+        labels = component_labels(self.template_faces, len(self.template_points))
+        return labels == labels[self.template_faces[self.triangles[0], 0]]
 
     def transfer(self, template_points: np.ndarray) -> np.ndarray:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
@@ -197,26 +232,59 @@ def align(template: Template, mesh: CharacterMesh, landmarks: dict[str, int] | N
     return similarity
 
 
+def _candidates(fitted_skin: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray):
+    """The NEAR_TRIANGLES skin triangles around each point: ids, closest distances and whether each
+    faces the way the point's normal does, all [n, k]."""
+    from scipy.spatial import cKDTree
+
+    k = min(NEAR_TRIANGLES, len(fitted_skin.faces))
+    _, cand = cKDTree(fitted_skin.triangles_center).query(points, k=k)
+    cand = cand.reshape(len(points), k)
+    where = np.repeat(points, k, axis=0)
+    near = trimesh.triangles.closest_point(fitted_skin.triangles[cand.ravel()], where)
+    d = np.linalg.norm(near - where, axis=1).reshape(-1, k)
+    facing = np.einsum("ij,ij->i", fitted_skin.face_normals[cand.ravel()], np.repeat(normals, k, axis=0)) >= 0
+    return cand, d, facing.reshape(-1, k)
+
+
 def _project(fitted_skin: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray):
     """Closest skin triangle per point, preferring one that faces the same way (a vertex of the upper
     lip must not land on the lower lip that touches it)."""
     closest, dist, tri = trimesh.proximity.closest_point(fitted_skin, points)
-    wrong = np.einsum("ij,ij->i", fitted_skin.face_normals[tri], normals) < 0
-    if wrong.any():
-        from scipy.spatial import cKDTree
-
-        k = min(NEAR_TRIANGLES, len(fitted_skin.faces))
-        _, cand = cKDTree(fitted_skin.triangles_center).query(points[wrong], k=k)
-        tris = fitted_skin.triangles[cand.ravel()]
-        near = trimesh.triangles.closest_point(tris, np.repeat(points[wrong], k, axis=0))
-        d = np.linalg.norm(near - np.repeat(points[wrong], k, axis=0), axis=1).reshape(-1, k)
-        facing = np.einsum("ij,ij->i", fitted_skin.face_normals[cand.ravel()],
-                           np.repeat(normals[wrong], k, axis=0)).reshape(-1, k)
-        d = np.where(facing >= 0, d, d + 1.0)          # any facing triangle beats every other one
-        best = np.argmin(d, axis=1)
-        tri[wrong] = cand[np.arange(len(best)), best]
-        dist[wrong] = d[np.arange(len(best)), best] % 1.0
+    wrong = np.flatnonzero(np.einsum("ij,ij->i", fitted_skin.face_normals[tri], normals) < 0)
+    if len(wrong):
+        cand, d, facing = _candidates(fitted_skin, points[wrong], normals[wrong])
+        best = np.argmin(np.where(facing, d, d + 1.0), axis=1)      # any facing triangle beats every other one
+        rows = np.arange(len(wrong))
+        tri[wrong], dist[wrong] = cand[rows, best], d[rows, best]
     return tri, dist
+
+
+def _overshoot(barycentrics: np.ndarray) -> np.ndarray:
+    """How far outside its triangle a projection lies (0 inside), in barycentric units."""
+    u, v = barycentrics[..., 0], barycentrics[..., 1]
+    return np.maximum(-np.minimum(np.minimum(u, v), 1 - u - v), 0.0)
+
+
+def _rebind_outside(fitted_skin: trimesh.Trimesh, points: np.ndarray, normals: np.ndarray, tri: np.ndarray,
+                    dist: np.ndarray) -> None:
+    """Move vertices whose projection falls outside their closest triangle (a mouth corner bound
+    across a crease) to a nearby same-facing triangle that holds it: within REBIND_REACH of the
+    closest distance. A vertex left outside would fade (``_inside``) and shear against its
+    neighbours, which move fully. In place."""
+    bary, _ = _frame_coordinates(fitted_skin, tri, points)
+    out = np.flatnonzero(_overshoot(bary) > OUTSIDE_FULL)
+    if len(out) == 0:
+        return
+    cand, d, facing = _candidates(fitted_skin, points[out], normals[out])
+    where = np.repeat(points[out], cand.shape[1], axis=0)
+    over = _overshoot(_frame_coordinates(fitted_skin, cand.ravel(), where)[0]).reshape(cand.shape)
+    usable = facing & (d <= dist[out, None] + REBIND_REACH)
+    best = np.argmin(np.where(usable, over, np.inf), axis=1)
+    rows = np.arange(len(out))
+    better = usable[rows, best] & (over[rows, best] < _overshoot(bary[out]))
+    tri[out[better]] = cand[rows, best][better]
+    dist[out[better]] = d[rows, best][better]
 
 
 def _frame_coordinates(fitted_skin: trimesh.Trimesh, tri: np.ndarray, points: np.ndarray):
@@ -244,9 +312,7 @@ def _falloff(distance: np.ndarray) -> np.ndarray:
 def _inside(barycentrics: np.ndarray) -> np.ndarray:
     """1 for a projection on or near its triangle, fading to 0 for one far outside it (a vertex over a
     fold or the template's open edge, where the triangle's frame would swing it about)."""
-    u, v = barycentrics[:, 0], barycentrics[:, 1]
-    outside = -np.minimum(np.minimum(u, v), 1 - u - v)
-    return np.clip(1.0 - (outside - OUTSIDE_FULL) / (OUTSIDE_NONE - OUTSIDE_FULL), 0.0, 1.0)
+    return np.clip(1.0 - (_overshoot(barycentrics) - OUTSIDE_FULL) / (OUTSIDE_NONE - OUTSIDE_FULL), 0.0, 1.0)
 
 
 def _inverse(surface: trimesh.Trimesh, fitted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -282,6 +348,7 @@ def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
     skin = trimesh.Trimesh(fit.points, template.faces[template.skin_faces], process=False)
     normals = surface.vertex_normals * _winding(surface, skin)
     local, dist = _project(skin, surface.vertices, normals)
+    _rebind_outside(skin, surface.vertices, normals, local, dist)
     barycentrics, offsets = _frame_coordinates(skin, local, surface.vertices)
     weights = np.where(main, _falloff(dist) * _inside(barycentrics), 0.0)
     triangles = template.skin_faces[local]

@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from difface_usd import __version__
+from difface_usd.assets.healing import healed_blinks, known_gate
 from difface_usd.errors import DiffaceError, EditError, ModelError, TopologyError
 
 from .checkpoints import check_sampling_config, load_model, paths_for, sha256_file
@@ -422,11 +423,23 @@ class _Job:
 
     def finish(self, x: torch.Tensor) -> np.ndarray:
         out = self.lm.from_model_space(x, self.template)
+        if self.lm.part == "face":
+            out = self._healed(out)
         if self.edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip
             # through normalisation cannot move a keyframe by a float ulp.
             out[:, self.mask] = self.values[self.mask].astype(np.float32)
         return out
+
+    def _healed(self, face: np.ndarray) -> np.ndarray:
+        """A default-head model's blinks without folded or over-stretched triangles (assets.healing):
+        the model learned the shipped eyeBlink targets, which fold the eye corners. Known frames
+        stay the model's (they are pasted next), their neighbours ease in over the edit blend."""
+        healing = healed_blinks()
+        if not healing.applies_to(self.lm.template):
+            return face
+        gate = known_gate(self.mask if self.edited else None, face.shape[1], self.blend_s * self.lm.fps)
+        return healing.apply(face, self.template, gate)
 
     def provenance(self, seed: int) -> dict:
         return {"model": str(self.lm.path), "model_sha256": self.lm.sha256, "sampler": self.sampler,
