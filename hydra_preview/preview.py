@@ -68,6 +68,7 @@ class _Job:
     camera_path: str | None            # a USD camera is re-read at every frame (it may be animated)
     backend: str
     metadata: tuple                    # ((key, value), ...) shared by every frame
+    highlight: tuple = ()              # region names tinted on every mesh that has them
 
 
 class WrittenFrame(NamedTuple):
@@ -153,7 +154,7 @@ def _render_job(job: _Job) -> list[WrittenFrame]:
     shots = _WORKER_STATE.setdefault("shots", {})
     key = (job.stage_path, job.selection)
     if key not in shots:
-        shots[key] = PreviewShot(job.stage_path, dict(job.selection))
+        shots[key] = PreviewShot(job.stage_path, dict(job.selection), highlight=job.highlight)
     shot = shots[key]
     renderer_key = (job.backend, job.resolution)
     if _WORKER_STATE.get("renderer_key") != renderer_key:
@@ -227,7 +228,7 @@ def _run_jobs(jobs: list[_Job], workers: int, progress) -> list[WrittenFrame]:
 
 
 def _plan_jobs(shots: dict, selections, frame_list, *, stage_path, out: Path, size, view: ViewCamera,
-               camera_path: str | None, backend: str) -> list[_Job]:
+               camera_path: str | None, backend: str, highlight: tuple = ()) -> list[_Job]:
     """Chunks of contiguous frames for every variant, with the metadata each frame carries."""
     stem = Path(stage_path).stem
     jobs = []
@@ -240,7 +241,8 @@ def _plan_jobs(shots: dict, selections, frame_list, *, stage_path, out: Path, si
         for i in range(0, len(frame_list), CHUNK):
             jobs.append(_Job(stage_path=str(stage_path), selection=selection, variant=label, name=name,
                              frames=tuple(frame_list[i:i + CHUNK]), out_dir=str(out), resolution=size,
-                             camera=view, camera_path=camera_path or None, backend=backend, metadata=metadata))
+                             camera=view, camera_path=camera_path or None, backend=backend, metadata=metadata,
+                             highlight=highlight))
     return jobs
 
 
@@ -290,19 +292,23 @@ def _read_rgb8(path: str) -> np.ndarray:
 
 
 def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=None, backend="auto",
-           variants="selected", movie=False, progress=None, workers=None) -> RenderReport:
-    """Render the composed stage at `stage_path` into `out_dir`. See docs/preview.md."""
+           variants="selected", movie=False, progress=None, workers=None, highlight=()) -> RenderReport:
+    """Render the composed stage at `stage_path` into `out_dir`. See docs/preview.md.
+    `highlight`: region names (lips, jaw, eyelids, ...) tinted teal on the meshes that have them,
+    a bound character's regions read from its binding."""
     started = time.perf_counter()
     width, height = (int(v) for v in resolution)
     if width < 8 or height < 8:
         raise DiffaceError(f"resolution {width}x{height} is too small (8x8 at least)")
-    shot = PreviewShot(stage_path)
+    highlight = tuple(highlight)
+    shot = PreviewShot(stage_path, highlight=highlight)
     frame_list = parse_frames(frames, shot)
+    shot.check_highlight(frame_list[0])
     selections = variant_selections(shot, variants)
     used, fallback = resolve_backend(backend)
 
     # One automatic framing for the whole shot and every variant, so frames and samples line up.
-    shots = {sel: (shot if not sel else PreviewShot(stage_path, dict(sel))) for sel, _ in selections}
+    shots = {sel: (shot if not sel else PreviewShot(stage_path, dict(sel), highlight=highlight)) for sel, _ in selections}
     if camera:
         view = shot.usd_camera(camera, frame_list[0], width / height)   # checks the prim up front
     else:
@@ -311,7 +317,7 @@ def render(stage_path, out_dir, *, frames=None, resolution=(512, 512), camera=No
     sound = shot.dialogue(frame_list) if movie else None   # before any frame: a bad clip fails early
     out = _output_folder(out_dir)
     jobs = _plan_jobs(shots, selections, frame_list, stage_path=stage_path, out=out, size=(width, height),
-                      view=view, camera_path=camera, backend=used)
+                      view=view, camera_path=camera, backend=used, highlight=highlight)
     results = _run_jobs(jobs, _worker_count(workers, sum(len(j.frames) for j in jobs), len(jobs)), progress)
     # Throughput from the first frame started to the last one written (worker start-up excluded).
     render_seconds = max(r.ended for r in results) - min(r.began for r in results)

@@ -24,6 +24,7 @@ from .camera import ViewCamera, fitted_fov_y, frame_bounds
 
 DRAWN_PURPOSES = (UsdGeom.Tokens.default_, UsdGeom.Tokens.render)  # never proxy or guide
 DEFAULT_COLOR = np.array([0.55, 0.42, 0.36], np.float32)  # linear skin-ish grey for uncoloured meshes
+HIGHLIGHT_COLOR = np.array([0.02, 0.45, 0.40], np.float32)  # linear teal: the regions asked for with highlight
 
 
 @dataclass
@@ -89,8 +90,10 @@ class PreviewShot:
     """One composed stage opened for rendering, optionally with variant selections applied in
     its session layer (in memory only)."""
 
-    def __init__(self, stage_path: str | Path, selections: dict[tuple[str, str], str] | None = None):
+    def __init__(self, stage_path: str | Path, selections: dict[tuple[str, str], str] | None = None, *,
+                 highlight: tuple[str, ...] = ()):
         self.path = str(stage_path)
+        self.highlight = tuple(highlight)
         if not Path(self.path).is_file():
             raise StageError(f"{self.path}: stage file does not exist")
         try:
@@ -104,6 +107,7 @@ class PreviewShot:
             for (prim_path, set_name), variant in self.selections.items():
                 self.variant_set(prim_path, set_name).SetVariantSelection(variant)
         self._topology: dict[str, tuple] = {}
+        self._regions: dict[str, dict] = {}
 
     # --- time -------------------------------------------------------------------------------
     @property
@@ -153,6 +157,8 @@ class PreviewShot:
             if int(triangles.max()) >= len(points):
                 raise StageError(f"{prim.GetPath()}: faceVertexIndices refer past the {len(points)} points")
             colors = _per_vertex_colors(mesh, time, len(points), counts, indices)
+            for name in self.highlight:
+                colors[self.regions(prim).get(name, [])] = HIGHLIGHT_COLOR
             out.append(DrawMesh(str(prim.GetPath()), _to_world(points, xforms.GetLocalToWorldTransform(prim)),
                                 triangles, colors))
         return out
@@ -172,6 +178,24 @@ class PreviewShot:
                 triangles = triangles[:, ::-1].copy()
             self._topology[key] = (counts, indices, triangles)
         return self._topology[key]
+
+    def regions(self, prim: Usd.Prim) -> dict[str, np.ndarray]:
+        """The mesh's named regions (a bound character's from its binding, see
+        ``difface_usd.stage.binding.mesh_regions``), read once per prim."""
+        key = str(prim.GetPath())
+        if key not in self._regions:
+            from difface_usd.stage.binding import mesh_regions
+
+            self._regions[key] = mesh_regions(prim)
+        return self._regions[key]
+
+    def check_highlight(self, frame: float) -> None:
+        """Every highlighted region must exist on some mesh drawn at ``frame``."""
+        found = {name for prim in drawable_prims(self.stage, Usd.TimeCode(frame)) for name in self.regions(prim)}
+        missing = [name for name in self.highlight if name not in found]
+        if missing:
+            raise StageError(f"{self.path}: no mesh has a region '{missing[0]}' to highlight "
+                             f"(regions here: {', '.join(sorted(found)) or 'none'})")
 
     def bounds(self, frames) -> tuple[np.ndarray, np.ndarray]:
         """World-aligned box around everything drawn over all `frames` (union of per-frame bounds)."""

@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from pxr import Sdf, Usd, UsdGeom
 
 from difface_cli.main import cli
-from difface_usd.errors import BindingError, TopologyError
+from difface_usd.errors import BindingError, StageError, TopologyError
 from difface_usd.pipeline import process_stage
 from difface_usd.stage.binding import read_binding
 from difface_usd.stage.character_asset import MESH, write_character_asset
@@ -197,3 +197,37 @@ def test_a_bound_character_becomes_an_arkit_rig_driven_by_weights(bound, tmp_pat
     weights = np.stack([np.asarray(weights_attr.Get(t)) for t in weights_attr.GetTimeSamples()])
     assert weights.shape == (24, 52) and weights.min() >= 0.0 and weights.max() <= 1.0
     assert np.ptp(weights[:, names.index("jawOpen")]) > 0                              # the mouth moves
+
+
+def test_preview_highlights_the_regions_derived_through_the_binding(bound, tmp_path):
+    """`difface preview --highlight lips` on a shot of the bound character tints exactly the lips
+    its binding derived (1,740 points: the default head's regions cannot apply)."""
+    from hydra_preview import render
+    from hydra_preview.exr import read_exr
+    from hydra_preview.scene import HIGHLIGHT_COLOR, PreviewShot
+
+    _, _, overlay, _ = bound
+    shot = _shot(tmp_path, overlay)
+    preview = PreviewShot(shot, highlight=("lips",))
+    first, _ = preview.frame_range()
+    lips = read_binding(preview.stage.GetPrimAtPath(GEO)).regions["lips"]
+    mesh = next(m for m in preview.meshes(first) if m.path == GEO)
+    tinted = np.flatnonzero((mesh.colors == HIGHLIGHT_COLOR).all(axis=1))
+    np.testing.assert_array_equal(tinted, np.sort(lips))
+    options = dict(frames=f"{first}:{first}", resolution=(96, 96), backend="raster", workers=1)
+    images = {}
+    for name, highlight in (("plain", ()), ("lips", ("lips",))):
+        report = render(shot, tmp_path / name, highlight=highlight, **options)
+        channels, _ = read_exr(report.exrs[0])
+        images[name] = np.stack([channels[c] for c in "RGB"], axis=-1).astype(np.float32)
+    changed = np.abs(images["lips"] - images["plain"]).max(axis=-1) > 1e-3
+    assert changed.sum() > 5                                                # the mouth shows teal ...
+    shift = images["lips"][changed] - images["plain"][changed]
+    assert shift[:, 0].mean() < 0 < shift[:, 2].mean()                     # ... teal: less red, more blue
+    with pytest.raises(StageError, match="no mesh has a region 'tail'"):
+        render(shot, tmp_path / "bad", highlight=("tail",), **options)
+    run = CliRunner().invoke(cli, ["preview", str(shot), "--out", str(tmp_path / "cli"), "--frames", f"{first}:{first}",
+                                   "--resolution", "64x64", "--backend", "raster", "--workers", "1",
+                                   "--highlight", "lips", "--highlight", "jaw", "--json"])
+    assert run.exit_code == 0, run.output
+    assert len(json.loads(run.output)["exrs"]) == 1

@@ -25,14 +25,18 @@ def _resolution(ctx, param, value: str) -> tuple[int, int]:
               help="auto = VTK off-screen if it renders here, else the numpy rasterizer.")
 @click.option("--variants", default="selected", show_default=True, metavar="selected|all|/PRIM{SET}",
               help="Render the selected variant, or every variant of a variant set (plus a side-by-side movie).")
+@click.option("--highlight", multiple=True, metavar="REGION",
+              help="Tint a region (lips, jaw, eyelids, face, ...) on every mesh that has it; a bound character's "
+                   "regions come from its binding. Repeat for several.")
 @click.option("--movie", is_flag=True, help="Also write an H.264 mp4 with the shot's audio.")
 @click.option("--workers", type=int, default=None, help="Render processes (default: one per core).")
 @click.option("--json", "as_json", is_flag=True, help="Print the render report as JSON, no progress bar.")
-def command(stage, out_dir, frames, resolution, camera, backend, variants, movie, workers, as_json) -> None:
+def command(stage, out_dir, frames, resolution, camera, backend, variants, highlight, movie, workers,
+            as_json) -> None:
     from hydra_preview import render
 
     kwargs = dict(frames=frames, resolution=resolution, camera=camera, backend=backend, variants=variants,
-                  movie=movie, workers=workers)
+                  movie=movie, workers=workers, highlight=highlight)
     if as_json:
         click.echo(render(stage, out_dir, **kwargs).to_json())
         return

@@ -151,8 +151,24 @@ def read_binding(prim: Usd.Prim) -> Binding | None:
                    regions=regions, residuals_mm=residuals, **arrays)
 
 
-__all__ = ["author_binding", "character_mesh", "default_binding_path", "mesh_hash", "read_binding",
-           "write_binding_layer"]
+def mesh_regions(prim: Usd.Prim) -> dict[str, np.ndarray]:
+    """Named vertex ids (lips, jaw, eyelids, face, eyes, lip midlines, ...) of a face mesh: a bound
+    mesh's regions derived through its binding, the default head's own for a mesh of its point
+    count, else none. Masks, previews and metrics look regions up here, never by count alone."""
+    binding = read_binding(prim)
+    if binding is not None:
+        return dict(binding.regions)
+    from difface_usd.assets import default_head
+
+    head = default_head()
+    points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
+    if points is not None and len(points) == len(head.points):
+        return {name: np.asarray(ids, np.int64) for name, ids in head.regions.items()}
+    return {}
+
+
+__all__ = ["author_binding", "character_mesh", "default_binding_path", "mesh_hash", "mesh_regions",
+           "read_binding", "write_binding_layer"]
 
 
 def read_landmarks(path: str | os.PathLike) -> dict[str, int]:
