@@ -153,7 +153,9 @@ class Binding:
         plus the offset along the normal) turns with the template's local frames: each corner's turn
         ``dR`` is the mean over its triangles of ``F' F^T - I`` (orthonormal triangle frames), blended
         like the motion, so neighbouring vertices turn alike. A rotating jaw swings a longer jaw
-        about the same hinge, and rigid motion stays rigid. One sparse product per chunk of frames.
+        about the same hinge, and rigid motion stays rigid. One sparse product per chunk of frames;
+        frames are computed only for triangles with a corner the chunk moves (a face animation
+        leaves the back of the head, a quarter of the template, exactly at rest).
         """
         x = np.asarray(template_points, dtype=np.float64)
         if x.shape[-2:] != self.template_points.shape:
@@ -166,15 +168,17 @@ class Binding:
         rest_frames = _orthonormal_frames(template[:, None], corners)[:, 0]    # [T, 3, 3]
         to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
-        vt, nf, nt = len(template), len(rest_frames), average.shape[0]
+        vt, nt = len(template), average.shape[0]
         rest, weights = self.rest.astype(np.float32)[:, None], self.weights.astype(np.float32)[:, None, None]
         chunk = max(1, CHUNK_POINTS // self.vertex_count)
         for start in range(0, len(flat), chunk):
             d = (flat[start:start + chunk] - self.template_points).astype(np.float32).transpose(1, 0, 2)  # [Vt, C, 3]
             c = d.shape[1]
-            change = _orthonormal_frames(template[:, None] + d, corners) - rest_frames[:, None]   # [T, C, 3, 3]
-            turn = sum(change[..., k, None] * rest_frames[:, None, None, :, k] for k in range(3))  # F'F^T - I
-            turn = (average @ turn.reshape(nf, 9 * c)).reshape(nt, c, 3, 3)
+            live = np.flatnonzero((d != 0).any(axis=(1, 2))[corners].any(axis=0))   # the others do not turn
+            frames = rest_frames[live]
+            change = _orthonormal_frames(template[:, None] + d, corners[:, live]) - frames[:, None]   # [L, C, 3, 3]
+            turn = sum(change[..., k, None] * frames[:, None, None, :, k] for k in range(3))        # F'F^T - I
+            turn = (average[:, live] @ turn.reshape(len(live), 9 * c)).reshape(nt, c, 3, 3)
             turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
             rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
             moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
