@@ -131,7 +131,10 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
         })
         if plan.skel is not None:          # only then: points-only requests keep their earlier hashes
             items[-1]["skel"] = plan.skel.fingerprint()
-    blob = json.dumps({"tool": __version__, "targets": items}, sort_keys=True, default=float)
+    from difface_usd.assets.healing import healed_blinks_digest
+
+    blob = json.dumps({"tool": __version__, "blinkHealing": healed_blinks_digest(), "targets": items},
+                      sort_keys=True, default=float)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 

@@ -97,6 +97,13 @@ def healed_blinks() -> HealedBlinks:
     return HealedBlinks(region, full, _weight_rows(head, names, region), head_hash)
 
 
+@functools.cache
+def healed_blinks_digest() -> str:
+    """sha256 of the shipped healing data: in provenance and in every request hash, since it
+    shapes the face result (a new healing reruns shots made with the old one)."""
+    return hashlib.sha256(HEALED_PATH.read_bytes()).hexdigest()
+
+
 def known_gate(mask: np.ndarray | None, n_frames: int, radius: float) -> np.ndarray | None:
     """1 away from known frames, 0 on them, a raised cosine over ``radius`` frames between, so a
     pasted keyframe's neighbours hand over to the healed motion without a step."""

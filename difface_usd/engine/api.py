@@ -10,7 +10,7 @@ import numpy as np
 import torch
 
 from difface_usd import __version__
-from difface_usd.assets.healing import healed_blinks, known_gate
+from difface_usd.assets.healing import healed_blinks, healed_blinks_digest, known_gate
 from difface_usd.errors import DiffaceError, EditError, ModelError, TopologyError
 
 from .checkpoints import check_sampling_config, load_model, paths_for, sha256_file
@@ -436,8 +436,7 @@ class _Job:
 
     def finish(self, x: torch.Tensor) -> np.ndarray:
         out = self.lm.from_model_space(x, self.template)
-        if self.lm.part == "face":
-            out = self._healed(out)
+        out = self._healed(out)
         if self.edited:
             # x0 is pasted exactly in model space; paste the user's values too, so the round trip
             # through normalisation cannot move a keyframe by a float ulp.
@@ -448,17 +447,20 @@ class _Job:
         """A default-head model's blinks without folded or over-stretched triangles (assets.healing):
         the model learned the shipped eyeBlink targets, which fold the eye corners. Known frames
         stay the model's (they are pasted next), their neighbours ease in over the edit blend."""
-        healing = healed_blinks()
-        if not healing.applies_to(self.lm.template):
+        if not self._heals():
             return face
         gate = known_gate(self.mask if self.edited else None, face.shape[1], self.blend_s * self.lm.fps)
-        return healing.apply(face, self.template, gate)
+        return healed_blinks().apply(face, self.template, gate)
 
     def provenance(self, seed: int) -> dict:
         return {"model": str(self.lm.path), "model_sha256": self.lm.sha256, "sampler": self.sampler,
                 "steps": self.steps, "guidance": self.guidance, "seed": seed,
                 "audio_encoder": self.lm.encoder_spec[0], "style": self.style,
-                "edit_blend_s": self.blend_s, "edit_bridge_s": EDIT_BRIDGE_S[self.lm.part]}
+                "edit_blend_s": self.blend_s, "edit_bridge_s": EDIT_BRIDGE_S[self.lm.part],
+                "blink_healing": healed_blinks_digest() if self._heals() else None}
+
+    def _heals(self) -> bool:
+        return self.lm.part == "face" and healed_blinks().applies_to(self.lm.template)
 
 
 def _style_index(lm: LoadedModel, style: str | None) -> int | None:
