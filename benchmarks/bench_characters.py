@@ -22,7 +22,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 TCPS = 30.0
-OPEN_RATIO = 0.4            # an open vowel "opens" when the aperture passes 40% of the clip's largest
 
 
 def composed_points(shot: Path, prim: str) -> np.ndarray:
@@ -31,19 +30,6 @@ def composed_points(shot: Path, prim: str) -> np.ndarray:
     stage = Usd.Stage.Open(str(shot))
     attr = stage.GetPrimAtPath(prim).GetAttribute("points")
     return np.stack([np.asarray(attr.Get(t), np.float64) for t in attr.GetTimeSamples()])
-
-
-def open_vowel_rate(vertices, upper, lower, phonemes, fps, tolerance_s=0.06) -> float:
-    """Share of open vowels (the corpus rig's ``open`` visemes) whose aperture passes OPEN_RATIO x max."""
-    from difface_usd.corpus.visemes import VISEMES
-    from difface_usd.metrics import lip_aperture
-
-    aperture = lip_aperture(vertices, upper, lower)
-    times = np.arange(len(aperture)) / fps
-    hits = [aperture[(times >= s - tolerance_s) & (times <= e + tolerance_s)].max() > OPEN_RATIO * aperture.max()
-            for label, s, e in phonemes if VISEMES.get(label.lower().rstrip("012")) is not None
-            and VISEMES[label.lower().rstrip("012")].group == "open"]
-    return float(np.mean(hits)) if hits else float("nan")
 
 
 def triangle_health(rest: np.ndarray, frames: np.ndarray, triangles: np.ndarray, moving: np.ndarray) -> dict:
@@ -104,7 +90,7 @@ def make_shots(folder: Path, audio: Path) -> dict:
 
 def compare(shots: dict, phonemes, args) -> dict:
     from difface_usd.assets import default_head
-    from difface_usd.metrics import bilabial_closure_rate, lip_aperture
+    from difface_usd.metrics import bilabial_closure_rate, lip_aperture, open_vowel_rate
 
     head = default_head()
     ref = shots["default"]["frames"]
