@@ -64,14 +64,15 @@ def speech(seconds: float, offset: int = 0) -> tuple[np.ndarray, int]:
 
 
 SETTINGS = [("ddpm", 500), ("ddim", 50)]
+MODEL_ENV = "DIFFACE_BENCH_MODEL"   # --model, handed to the round processes
 
 
-def time_lines(lengths: list[float], rnd: int) -> dict[str, float]:
+def time_lines(lengths: list[float], rnd: int, model: str | None = None) -> dict[str, float]:
     """One round: s compute per s audio of ``synthesize()`` for every length and setting."""
     from difface_usd.engine.api import load_models, synthesize
     from difface_usd.engine.audio import clear_memory_cache
 
-    models = load_models()
+    models = load_models(model)
     synthesize(speech(1.0), model=models, steps=2)            # warm: weights, Whisper, allocator
     out = {}
     for sec in lengths:
@@ -89,6 +90,8 @@ def _child_round(root: str, lengths: list[float], rnd: int, threads: int) -> dic
     python = Path(root) / ".venv" / "bin" / "python"
     cmd = [str(python if python.is_file() else sys.executable), __file__, "--child-root", root, "--threads",
            str(threads), "--lengths", ",".join(f"{x:g}" for x in lengths), "--child-round", str(rnd)]
+    if os.environ.get(MODEL_ENV):
+        cmd += ["--model", os.environ[MODEL_ENV]]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
     if out.returncode != 0:
         raise SystemExit(f"round in {root} failed: {out.stderr[-800:]}")
@@ -121,7 +124,7 @@ def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | 
                 continue
             for key, value in _child_round(who, lengths, rnd, threads).items():
                 times[who].setdefault(key, []).append(value)
-    print(f"synthesize(), warm shipped models, s = 0.5, speech, median of {rounds} interleaved rounds "
+    print(f"synthesize(), warm {os.environ.get(MODEL_ENV) or 'shipped'} models, s = 0.5, speech, median of {rounds} interleaved rounds "
           "(s compute per s audio; Whisper + face + head):")
     head = " ".join(f"{f'{s.upper()}-{n}':>12}" for s, n in SETTINGS)
     print(f"{'audio':>7} {head}" + (f"   | {against}: {head}   | speed-up" if against else ""))
@@ -288,15 +291,19 @@ def main() -> None:
     ap.add_argument("--official-steps", type=int, default=500, help="its DDPM steps (lower only for a smoke run)")
     ap.add_argument("--official-frames", choices=("cover", "script"), default="cover",
                     help="cover: the whole line, padded to 32-frame multiples; script: its script's cut")
+    ap.add_argument("--model", metavar="DIR", help="time this model folder instead of the shipped models "
+                    "(e.g. a copy whose audio_encoder config says precision: bfloat16); lines only")
     ap.add_argument("--child-root", help=argparse.SUPPRESS)
     ap.add_argument("--child-round", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     args.lengths = args.lengths or ("2,4" if args.official else "2,4,10,60")
+    if args.model and not args.child_root:
+        os.environ[MODEL_ENV] = os.path.abspath(args.model)
     import torch
 
     torch.set_num_threads(args.threads)
     if args.child_root:
-        print(json.dumps(time_lines([float(x) for x in args.lengths.split(",")], args.child_round)))
+        print(json.dumps(time_lines([float(x) for x in args.lengths.split(",")], args.child_round, args.model)))
         return
     only = set(args.only.split(","))
     official = None

@@ -2,7 +2,8 @@
 
 Run it with a Python that has ``bpy`` (4.5), not the project venv:
 
-    /path/to/bpy-python scripts/blender_check_character.py SHOT.usda EXPECTED.npz
+    .venv/bin/python scripts/blender_character_shot.py OUT      # makes OUT/shot.usda, OUT/expected.npz
+    /path/to/bpy-python scripts/blender_check_character.py OUT/shot.usda OUT/expected.npz
 
 ``EXPECTED.npz`` holds ``prim`` (the mesh path), ``frames`` and ``points`` [F, V, 3] as usd-core
 composes them (``scripts/blender_check_character.py`` itself never imports pxr). Prints one JSON line and
