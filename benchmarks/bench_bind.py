@@ -1,5 +1,6 @@
 """How long `difface bind` takes on 10k- and 100k-vertex characters (the remeshed default head at
-two resolutions), split into alignment, fit and binding, plus the per-frame transfer cost.
+two resolutions), split into alignment, fit and binding, plus the per-frame transfer cost of a
+real take (the bundled demo line at DDIM-10: a moving face, since the transfer skips what rests).
 
     .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k]
 """
@@ -23,9 +24,11 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", default="10k,100k")
     args = parser.parse_args()
-    from difface_usd.assets import default_head
     from difface_usd.characters import CharacterMesh, bind, make
+    from difface_usd.engine.api import synthesize
+    from difface_usd.shipped import DATA_DIR
 
+    frames = synthesize(str(DATA_DIR / "demo" / "line.wav"), sampler="ddim", steps=10).face[0]
     report = {}
     for size in args.sizes.split(","):
         reduction, subdivide = SIZES[size]
@@ -35,7 +38,6 @@ def main() -> None:
         started = time.perf_counter()
         binding = bind(mesh)
         seconds = time.perf_counter() - started
-        frames = np.broadcast_to(default_head().points, (30, *default_head().points.shape))
         binding.transfer(frames[:1])
         started = time.perf_counter()
         binding.transfer(frames)
