@@ -32,7 +32,8 @@ def main(out: Path) -> None:
     shot = write_shot(out / "shot.usda", overlay, audio=str(DATA_DIR / "demo" / "line.wav"), tcps=24, duration=5.7)
     process_stage(shot, attach=True, force=True)
     prim = "/Shot/Head/Geo"
-    attr = Usd.Stage.Open(str(shot)).GetPrimAtPath(prim).GetAttribute("points")
+    stage = Usd.Stage.Open(str(shot))          # held: a prim of a collected stage has expired
+    attr = stage.GetPrimAtPath(prim).GetAttribute("points")
     np.savez(out / "expected.npz", prim=prim, frames=np.array(FRAMES),
              points=np.stack([np.asarray(attr.Get(f)) for f in FRAMES]))
     print(f"{shot} and {out / 'expected.npz'} written")
