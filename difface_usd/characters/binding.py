@@ -32,7 +32,9 @@ OUTSIDE_FULL, OUTSIDE_NONE = 0.25, 1.0  # barycentric overshoot: full motion up 
 MAX_CLOUD = 60_000          # character points used for the rigid alignment
 TURN_MIN = 5e-5             # m (template): offsets shorter than this are not turned (see Binding._operator)
 LONG_OFFSET = 0.004         # m: offsets past this turn with the skin around them, past twice it fully (Binding._spread)
-CHUNK_POINTS = 2_000_000    # character points transferred at once (frames x vertices: bounds memory)
+CHUNK_POINTS = 100_000      # character points transferred at once: bounds memory; arrays that stay in cache
+                            # run faster (measured 2M -> 100k: 0.37 -> 0.27 s for a 5k-point character, same bits)
+MIN_CHUNK_FRAMES = 8        # ... but never fewer frames a chunk (per-chunk set-up dominates a 100k-point character)
 NEAR_TRIANGLES = 24         # candidates when the closest triangle faces the other way
 REBIND_REACH = 0.001        # m: a triangle this much farther that holds the projection beats one that does not
 REPORT_REGIONS = ("face", "lips", "jaw", "eyelids")
@@ -170,7 +172,7 @@ class Binding:
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
         vt, nt = len(template), average.shape[0]
         rest, weights = self.rest.astype(np.float32)[:, None], self.weights.astype(np.float32)[:, None, None]
-        chunk = max(1, CHUNK_POINTS // self.vertex_count)
+        chunk = max(MIN_CHUNK_FRAMES, CHUNK_POINTS // self.vertex_count)
         for start in range(0, len(flat), chunk):
             d = (flat[start:start + chunk] - self.template_points).astype(np.float32).transpose(1, 0, 2)  # [Vt, C, 3]
             c = d.shape[1]
