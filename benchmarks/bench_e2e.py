@@ -195,7 +195,9 @@ def bench_batch(n_lines: int, threads: int) -> None:
             _difface("process", shot, "--json", "--force")
         one_by_one = time.perf_counter() - t0
         batched = {}
-        for processes in (1, len(os.sched_getaffinity(0))):
+        from difface_usd.batch import default_processes
+
+        for processes in (1, default_processes()):
             t0 = time.perf_counter()
             _difface("batch", *shots, "--json", "--force", "--log-dir", Path(tmp) / "logs",
                      "--processes", str(processes))

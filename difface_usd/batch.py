@@ -28,6 +28,22 @@ from difface_usd.atomic import write_text
 from difface_usd.errors import DiffaceError
 
 OVERRIDES = ("model", "samples", "seed", "steps", "sampler", "guidance")
+# Each worker process holds its own models and features (~0.5 GB), so a big node does not get one
+# per core unless asked (--processes).
+MAX_DEFAULT_PROCESSES = 8
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:          # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def default_processes() -> int:
+    """Local worker processes when none are asked for: one per CPU, at most MAX_DEFAULT_PROCESSES."""
+    return max(1, min(available_cpus(), MAX_DEFAULT_PROCESSES))
 
 
 @dataclass(frozen=True)
@@ -241,7 +257,7 @@ def _run_in_processes(tasks: list[ShotTask], *, workers: int, processes: int,
     # spawn, not fork: a forked child of a process whose OpenMP pool has started can hang in it
     context = multiprocessing.get_context("spawn")
     shares = [tasks[i::processes] for i in range(processes)]        # round robin keeps lengths mixed
-    threads = max(1, len(os.sched_getaffinity(0)) // processes)
+    threads = max(1, available_cpus() // processes)
     seen: dict[str, ShotResult] = {}
     lost = None
     with context.Manager() as manager, ProcessPoolExecutor(processes, mp_context=context) as pool:

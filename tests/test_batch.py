@@ -182,3 +182,10 @@ def test_dask_results_byte_identical_and_a_killed_worker_loses_nothing(tmp_path,
     assert _outputs(shots) == expected
     leftovers = [p for p in tmp_path.rglob("*") if ".tmp" in p.name]
     assert not leftovers
+
+
+def test_default_processes_is_one_per_cpu_up_to_the_cap(monkeypatch):
+    monkeypatch.setattr(batch, "available_cpus", lambda: 2)
+    assert batch.default_processes() == 2
+    monkeypatch.setattr(batch, "available_cpus", lambda: 64)
+    assert batch.default_processes() == batch.MAX_DEFAULT_PROCESSES == 8

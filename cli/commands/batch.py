@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import json
-import os
 import sys
 import time
 
@@ -33,7 +32,7 @@ def _failure_table(results) -> None:
 @click.option("--workers", type=click.IntRange(min=1), default=None,
               help="Shots at a time per process (local, default 8) or LocalCluster workers (dask, default 2).")
 @click.option("--processes", type=click.IntRange(min=1), default=None,
-              help="local: worker processes sharing the shots (default: one per CPU of this process).")
+              help="local: worker processes sharing the shots (default: one per CPU, at most 8).")
 @click.option("--log-dir", type=click.Path(file_okay=False), default="difface-batch-logs", show_default=True,
               help="One JSON log per shot.")
 @click.option("--output", "-o", type=click.Path(dir_okay=False), help="Result layer (a single shot only).")
@@ -61,7 +60,7 @@ def command(shots, manifest, executor, scheduler, workers, processes, log_dir, o
             results = batch.run_dask(tasks, scheduler=scheduler, workers=workers or 2, on_done=on_done)
         else:
             results = batch.run_local(tasks, workers=workers or 8, on_done=on_done,
-                                      processes=processes or len(os.sched_getaffinity(0)))
+                                      processes=processes or batch.default_processes())
     batch.write_logs(results, log_dir)
     report = batch.summary(results, time.perf_counter() - clock)
     if as_json:
