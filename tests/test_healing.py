@@ -112,3 +112,20 @@ def test_engine_heals_the_default_heads_blinks_and_keeps_keyframes(skin_faces):
     assert np.array_equal(out[25], values[25])
     flips, worst = _health(head.points, out[:16], skin_faces)
     assert flips == 0 and worst < RULE
+
+
+def test_a_rig_of_the_default_head_gets_the_healed_blinks(skin_faces):
+    """`difface rig` writes the targets the engine's blinks are made of, so a skel-driven blink
+    (blendShapes output) closes the eye without folding it, as the point cache does."""
+    from difface_usd.assets.healing import healed_head
+    from difface_usd.stage.rig import arkit_targets
+
+    head = default_head()
+    targets = arkit_targets("/Head/Face", head.points)
+    for name in HEALED_TARGETS:
+        assert np.array_equal(targets[name], healed_head().blendshapes[name])
+        assert not np.array_equal(targets[name], head.blendshapes[name])
+    assert np.array_equal(targets["jawOpen"], head.blendshapes["jawOpen"])
+    closed = head.points + sum(targets[n] for n in HEALED_TARGETS)
+    flips, worst = _health(head.points, closed[None], skin_faces)
+    assert flips == 0 and worst < RULE

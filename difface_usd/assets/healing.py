@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -95,6 +95,22 @@ def healed_blinks() -> HealedBlinks:
     for a in (region, full):
         a.setflags(write=False)
     return HealedBlinks(region, full, _weight_rows(head, names, region), head_hash)
+
+
+@functools.cache
+def healed_head() -> HeadAsset:
+    """The default head with its eyeBlink targets healed: what rigs (``difface rig``) and weight
+    solves use, so that weights reproduce the engine's healed face and a skel-driven eye closes
+    without folding. ``healed_blinks`` itself measures closure on the shipped targets."""
+    head, healing = default_head(), healed_blinks()
+    shapes = dict(head.blendshapes)
+    for k, name in enumerate(HEALED_TARGETS):
+        offsets = shapes[name].copy()
+        offsets[healing.vertices] += healing.changes[k]
+        offsets.setflags(write=False)
+        shapes[name] = offsets
+    sha = hashlib.sha256((head.sha256 + healed_blinks_digest()).encode()).hexdigest()
+    return replace(head, blendshapes=shapes, sha256=sha)
 
 
 @functools.cache

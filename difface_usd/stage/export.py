@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from pxr import Sdf, Usd, UsdGeom, UsdSkel
 
-from difface_usd.assets import ARKIT_INDEX, ARKIT_NAMES, default_head
+from difface_usd.assets import ARKIT_INDEX, ARKIT_NAMES
+from difface_usd.assets.healing import healed_head
 from difface_usd.blendshapes.exports import Curves, head_yaw_pitch_roll
 from difface_usd.blendshapes.solver import WeightSolver
 from difface_usd.errors import StageError
@@ -94,7 +95,7 @@ def _solve_points(stage: Usd.Stage, mesh: Usd.Prim) -> tuple[np.ndarray, np.ndar
         basis = rig.offsets(stage, len(rest))[[rig.targets.index(t) for t in driven]]
         weights = WeightSolver(basis, rest).solve(cache)
         return times, _arkit_weights(driven, weights, matching.channel_of)
-    head = default_head()
+    head = healed_head()
     if rest.shape != head.points.shape or neighbour_stretch(head.points, rest) > MAX_STRETCH:
         raise RigError(f"{mesh.GetPath()}: points-only result on a mesh with no ARKit rig and not the default head; "
                        "rig it (difface rig) to export weights")

@@ -22,7 +22,8 @@ from typing import Callable
 import numpy as np
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
 
-from difface_usd.assets import ARKIT_NAMES, default_head
+from difface_usd.assets import ARKIT_NAMES
+from difface_usd.assets.healing import healed_head
 from difface_usd.stage import names
 from difface_usd.stage.binding import read_binding
 from difface_usd.stage.layers import atomic_export, relative_asset_path
@@ -52,7 +53,7 @@ class RigSummary:
 def arkit_targets(mesh: str, rest: np.ndarray, transfer: Transfer | None = None) -> dict[str, np.ndarray]:
     """The 52 ARKit offsets [V, 3] for a mesh with rest points ``rest``: the default head's own, or
     carried over by ``transfer`` (posed minus neutral, both through the transfer)."""
-    head = default_head()
+    head = healed_head()           # the engine heals the blinks; the rig's targets match it
     if transfer is not None:
         neutral = np.asarray(transfer(head.points), np.float32)
         posed = np.asarray(transfer(head.pose(np.eye(len(ARKIT_NAMES), dtype=np.float32))), np.float32)

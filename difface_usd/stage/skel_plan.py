@@ -19,6 +19,7 @@ import numpy as np
 from pxr import Usd, UsdSkel, Vt
 
 from difface_usd.assets import default_head
+from difface_usd.assets.healing import healed_head
 from difface_usd.blendshapes.names import Matching
 from difface_usd.blendshapes.solver import WeightSolver, fit_error
 from difface_usd.errors import StageError
@@ -74,7 +75,7 @@ class SkelPlan:
         """The weights of ``points`` [S, N, V, 3] for this rig, as the writer takes them. Frames
         an edit keeps (``part``) keep their current weights bit for bit instead of a re-solve."""
         if self.retarget:        # points are on the default head: solve there, one column per driven channel
-            head = default_head()
+            head = healed_head()       # the targets the engine's healed blinks are made of
             solver = WeightSolver(head.basis()[self.matching.channel_indices()], head.points)
         else:
             solver = WeightSolver(self.basis, self.rest)
