@@ -36,3 +36,9 @@ def neighbour_stretch(template: np.ndarray, points: np.ndarray) -> float:
     i = np.repeat(np.arange(len(template)), k)
     j = idx[:, 1:].ravel()
     return _relative_spread(points, i, j) / _relative_spread(template, i, j)
+
+
+def same_order(template: np.ndarray, points: np.ndarray) -> bool:
+    """``points`` has the template's vertex count and numbers its vertices the same way."""
+    template, points = np.asarray(template), np.asarray(points)
+    return template.shape == points.shape and neighbour_stretch(template, points) <= MAX_STRETCH

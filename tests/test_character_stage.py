@@ -231,3 +231,19 @@ def test_preview_highlights_the_regions_derived_through_the_binding(bound, tmp_p
                                    "--highlight", "lips", "--highlight", "jaw", "--json"])
     assert run.exit_code == 0, run.output
     assert len(json.loads(run.output)["exrs"]) == 1
+
+
+def test_mesh_regions_need_the_default_heads_vertex_order_not_just_its_count():
+    from pxr import Usd, UsdGeom
+
+    from difface_usd.assets import default_head
+    from difface_usd.stage.binding import mesh_regions
+
+    head = default_head()
+    stage = Usd.Stage.CreateInMemory()
+    same = UsdGeom.Mesh.Define(stage, "/Same")
+    same.CreatePointsAttr(head.points)
+    shuffled = UsdGeom.Mesh.Define(stage, "/Shuffled")
+    shuffled.CreatePointsAttr(head.points[np.random.default_rng(0).permutation(len(head.points))])
+    assert np.array_equal(mesh_regions(same.GetPrim())["lips"], head.regions["lips"])
+    assert mesh_regions(shuffled.GetPrim()) == {}

@@ -20,6 +20,7 @@ from difface_usd.characters.template import default_template
 from difface_usd.errors import BindingError, StageError
 from difface_usd.stage import names
 from difface_usd.stage.layers import atomic_export, relative_asset_path
+from difface_usd.topology import same_order
 
 V = Sdf.ValueTypeNames
 # attribute suffix -> (value type, Binding field); arrays as they are stored
@@ -153,8 +154,9 @@ def read_binding(prim: Usd.Prim) -> Binding | None:
 
 def mesh_regions(prim: Usd.Prim) -> dict[str, np.ndarray]:
     """Named vertex ids (lips, jaw, eyelids, face, eyes, lip midlines, ...) of a face mesh: a bound
-    mesh's regions derived through its binding, the default head's own for a mesh of its point
-    count, else none. Masks, previews and metrics look regions up here, never by count alone."""
+    mesh's regions derived through its binding, the default head's own for a mesh in its vertex
+    count and order (``topology.same_order``), else none. Masks, previews and metrics look regions
+    up here, never by count alone."""
     binding = read_binding(prim)
     if binding is not None:
         return dict(binding.regions)
@@ -162,7 +164,7 @@ def mesh_regions(prim: Usd.Prim) -> dict[str, np.ndarray]:
 
     head = default_head()
     points = UsdGeom.Mesh(prim).GetPointsAttr().Get()
-    if points is not None and len(points) == len(head.points):
+    if points is not None and same_order(head.points, np.asarray(points, np.float32)):
         return {name: np.asarray(ids, np.int64) for name, ids in head.regions.items()}
     return {}
 

@@ -23,7 +23,7 @@ from difface_usd.stage.current import current_orient
 from difface_usd.stage.request import api_prims, target_prims
 from difface_usd.stage.skel import RigError, bound_animation, read_rig, rig_matching
 from difface_usd.stage.timing import ShotTiming
-from difface_usd.topology import MAX_STRETCH, neighbour_stretch
+from difface_usd.topology import same_order
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ def _solve_points(stage: Usd.Stage, mesh: Usd.Prim) -> tuple[np.ndarray, np.ndar
         weights = WeightSolver(basis, rest).solve(cache)
         return times, _arkit_weights(driven, weights, matching.channel_of)
     head = healed_head()
-    if rest.shape != head.points.shape or neighbour_stretch(head.points, rest) > MAX_STRETCH:
+    if not same_order(head.points, rest):
         raise RigError(f"{mesh.GetPath()}: points-only result on a mesh with no ARKit rig and not the default head; "
                        "rig it (difface rig) to export weights")
     return times, WeightSolver(head.basis(), rest).solve(cache)

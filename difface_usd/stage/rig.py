@@ -30,7 +30,7 @@ from difface_usd.stage.layers import atomic_export, relative_asset_path
 from difface_usd.stage.request import api_prims
 from difface_usd.stage.skel import RigError, read_rig
 from difface_usd.stage.stage_io import open_stage
-from difface_usd.topology import MAX_STRETCH, neighbour_stretch
+from difface_usd.topology import same_order
 
 Transfer = Callable[[np.ndarray], np.ndarray]
 SPARSE_EPS = 1e-9          # metres: an offset below this is "not moved" (left out of pointIndices)
@@ -60,7 +60,7 @@ def arkit_targets(mesh: str, rest: np.ndarray, transfer: Transfer | None = None)
         if neutral.shape != rest.shape or posed.shape != (len(ARKIT_NAMES), *rest.shape):
             raise RigError(f"{mesh}: the transfer gave {posed.shape[1:]} points per shape, the mesh has {rest.shape}")
         return {n: posed[i] - neutral for i, n in enumerate(ARKIT_NAMES)}
-    if rest.shape != head.points.shape or neighbour_stretch(head.points, rest) > MAX_STRETCH:
+    if not same_order(head.points, rest):
         raise RigError(f"{mesh}: has {len(rest)} points, not the default head's {len(head.points)} in its vertex "
                        "order; bind the character first, or give it its own ARKit-named blendshapes")
     return dict(head.blendshapes)

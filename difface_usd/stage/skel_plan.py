@@ -27,7 +27,7 @@ from difface_usd.stage.edits import PartPlan
 from difface_usd.stage.skel import (BLENDSHAPES, BOTH, POINTS, Rig, RigError, bound_weights, read_output_mode,
                                      read_rig, rig_matching)
 from difface_usd.stage.skel_writer import SkelResult, animation_path
-from difface_usd.topology import MAX_STRETCH, neighbour_stretch
+from difface_usd.topology import same_order
 
 
 @dataclass
@@ -47,10 +47,10 @@ class SkelPlan:
         if face_model is None:
             return False
         template = np.asarray(face_model.template, np.float32)
-        if template.shape == self.rest.shape and neighbour_stretch(template, self.rest) <= MAX_STRETCH:
+        if same_order(template, self.rest):
             return False
         head = default_head()
-        if template.shape != head.points.shape or neighbour_stretch(head.points, template) > MAX_STRETCH:
+        if not same_order(head.points, template):
             raise RigError(f"{self.rig.mesh}: has {len(self.rest)} points, not the {len(template)} of the face model "
                            f"{face_model.path}, whose template is not the default head: no ARKit targets to solve on")
         if self.mode == BOTH:
