@@ -146,7 +146,7 @@ def _worker() -> str:
 class BatchingEngine:
     """Stands in for ``synthesize`` in many shot threads and denoises their lines together.
 
-    Each shot thread ``enter``s before and ``leave``s after its shot. A call waits until every
+    Each running shot holds a slot (``enter`` / ``leave``). A call waits until every
     thread inside a shot is waiting here (or done), then one thread runs all waiting lines
     through ``synthesize_many``; if that fails, each line runs alone so the error stays with its shot.
     """
@@ -226,13 +226,24 @@ def run_local(tasks: list[ShotTask], *, workers: int = 8, processes: int = 1,
 def _run_in_threads(tasks: list[ShotTask], *, workers: int,
                     on_done: Callable[[ShotResult], None] | None) -> list[ShotResult]:
     engine = BatchingEngine()
+    # The slots are entered before any thread starts: a shot thread that entered on its own start
+    # could find the others not yet entered and denoise its lines alone. A finished shot keeps its
+    # slot for the next task while there are more unfinished tasks than slots.
+    slots = min(max(1, workers), len(tasks))
+    for _ in range(slots):
+        engine.enter()
+    unfinished = [len(tasks)]
+    lock = threading.Lock()
 
     def one(task: ShotTask) -> ShotResult:
-        engine.enter()
         try:
             result = run_shot(task, synthesizer=engine)
         finally:
-            engine.leave()
+            with lock:
+                unfinished[0] -= 1
+                release = unfinished[0] < slots
+            if release:
+                engine.leave()
         if on_done:
             on_done(result)
         return result

@@ -110,6 +110,23 @@ def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path
     assert [r.status for r in again] == ["unchanged"] * 3
 
 
+def test_local_batch_with_fewer_threads_than_shots_finishes_every_shot(tmp_path, tiny_model, monkeypatch):
+    """2 shot threads for 3 shots: a finished shot's slot passes to the next one, the last ones
+    release theirs, and nothing waits for a shot that will not come."""
+    from difface_usd.engine import api
+
+    shots = _shots(tmp_path)
+    expected = _sequential(shots, tiny_model)
+    calls = []
+    real = api.synthesize_many
+    monkeypatch.setattr(api, "synthesize_many", lambda lines, **kw: calls.append(len(lines)) or real(lines, **kw))
+    tasks = batch.make_tasks([str(s) for s in shots], model=str(tiny_model), sampler="ddpm", steps=4)
+    results = batch.run_local(tasks, workers=2)
+    assert [r.status for r in results] == ["written"] * 3, [r.error for r in results]
+    assert calls == [2, 1]                               # two shots together, then the third
+    assert _outputs(shots) == expected
+
+
 def test_local_batch_over_processes_is_byte_identical_and_reports_every_shot(tmp_path, tiny_model):
     """processes=2: the shots are shared out over two spawned worker processes; same bytes as
     sequential runs, each shot reported once (the progress bar's feed), results in task order."""
