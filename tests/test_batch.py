@@ -93,7 +93,11 @@ def _sequential(shots, model):
     return out
 
 
-def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path, tiny_model, monkeypatch):
+# 3 threads for 3 shots: one call; 2 threads: a finished shot's slot passes to the third, the last
+# ones release theirs, and nothing waits for a shot that will not come.
+@pytest.mark.parametrize("workers,expected_calls", [(3, [3]), (2, [2, 1])])
+def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path, tiny_model, monkeypatch,
+                                                                        workers, expected_calls):
     from difface_usd.engine import api
 
     shots = _shots(tmp_path)
@@ -102,29 +106,12 @@ def test_local_batch_is_byte_identical_to_sequential_and_reruns_nothing(tmp_path
     real = api.synthesize_many
     monkeypatch.setattr(api, "synthesize_many", lambda lines, **kw: calls.append(len(lines)) or real(lines, **kw))
     tasks = batch.make_tasks([str(s) for s in shots], model=str(tiny_model), sampler="ddpm", steps=4)
-    results = batch.run_local(tasks, workers=3)
+    results = batch.run_local(tasks, workers=workers)
     assert [r.status for r in results] == ["written"] * 3, [r.error for r in results]
-    assert calls == [3]                                  # the three shots' lines went through one call
+    assert calls == expected_calls                       # the shots' lines went through as few calls as threads allow
     assert _outputs(shots) == expected
-    again = batch.run_local(tasks, workers=3)
+    again = batch.run_local(tasks, workers=workers)
     assert [r.status for r in again] == ["unchanged"] * 3
-
-
-def test_local_batch_with_fewer_threads_than_shots_finishes_every_shot(tmp_path, tiny_model, monkeypatch):
-    """2 shot threads for 3 shots: a finished shot's slot passes to the next one, the last ones
-    release theirs, and nothing waits for a shot that will not come."""
-    from difface_usd.engine import api
-
-    shots = _shots(tmp_path)
-    expected = _sequential(shots, tiny_model)
-    calls = []
-    real = api.synthesize_many
-    monkeypatch.setattr(api, "synthesize_many", lambda lines, **kw: calls.append(len(lines)) or real(lines, **kw))
-    tasks = batch.make_tasks([str(s) for s in shots], model=str(tiny_model), sampler="ddpm", steps=4)
-    results = batch.run_local(tasks, workers=2)
-    assert [r.status for r in results] == ["written"] * 3, [r.error for r in results]
-    assert calls == [2, 1]                               # two shots together, then the third
-    assert _outputs(shots) == expected
 
 
 def test_local_batch_over_processes_is_byte_identical_and_reports_every_shot(tmp_path, tiny_model):
