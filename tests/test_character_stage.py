@@ -247,3 +247,27 @@ def test_mesh_regions_need_the_default_heads_vertex_order_not_just_its_count():
     shuffled.CreatePointsAttr(head.points[np.random.default_rng(0).permutation(len(head.points))])
     assert np.array_equal(mesh_regions(same.GetPrim())["lips"], head.regions["lips"])
     assert mesh_regions(shuffled.GetPrim()) == {}
+
+
+def test_the_blink_repair_round_trips_through_the_overlay_and_is_checked_on_read(bound, tmp_path):
+    from dataclasses import replace
+
+    from difface_usd.characters.blinks import KNOTS, BlinkRepair
+    from difface_usd.stage.binding import write_binding_layer
+
+    folder, asset, overlay, summary = bound
+    stage = Usd.Stage.Open(str(overlay))
+    binding = read_binding(stage.GetPrimAtPath(MESH))
+    assert summary["blinkRepairVertices"] == len(binding.blink_repair.vertices)
+    changes = np.random.default_rng(0).normal(0, 1e-3, (2, len(KNOTS) - 1, 4, 3)).astype(np.float32)
+    repair = BlinkRepair(np.array([3, 7, 11, 1739]), changes.astype(np.float64), np.asarray(KNOTS))
+    out = write_binding_layer(asset, MESH, replace(binding, blink_repair=repair), tmp_path / "b.usda")
+    written = Usd.Stage.Open(str(out))
+    back = read_binding(written.GetPrimAtPath(MESH))
+    np.testing.assert_array_equal(back.blink_repair.vertices, repair.vertices)
+    np.testing.assert_array_equal(back.blink_repair.changes, changes)
+    assert back.digest() != binding.digest()
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    layer.GetAttributeAtPath(f"{MESH}.difface:binding:blinkRepairVertices").default = [3, 7, 11, 1740]
+    with pytest.raises(BindingError, match=f"{MESH}: its difface:binding:blinkRepair.* attributes are inconsistent"):
+        read_binding(written.GetPrimAtPath(MESH))

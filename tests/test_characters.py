@@ -196,3 +196,51 @@ def test_characters_import_neither_pxr_nor_torch():
     assert out.strip() == "[]"
     code = "import difface_usd.stage.binding, difface_usd.bound, sys; print('torch' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.strip() == "False"
+
+
+def _healthy(rest, frames, faces):
+    from difface_usd.characters.blinks import breaking_triangles
+
+    return len(breaking_triangles(rest, frames, faces)) == 0
+
+
+def test_the_blink_repair_keeps_the_stylised_eye_corners_from_folding(stylised):
+    """The stylised eye is bigger than the template's and sits outside it: carried through the
+    binding alone, the closing lids fold its corner triangles. The repair solved at bind time keeps
+    every triangle oriented and every edge within 3x on poses it was not solved on (the check set)
+    and on a blink mixed with speech poses of its own."""
+    from difface_usd.assets.healing import healed_head
+    from difface_usd.characters.blinks import blink_poses
+
+    c, b = stylised
+    assert b.blink_repair and len(b.blink_repair.vertices) < 0.3 * len(c.points)
+    faces = c.faces[(b.weights > 0)[c.faces].any(axis=1)]
+    poses, _ = blink_poses("check")
+    assert not _healthy(c.points, b.transfer(poses, repaired=False), faces)
+    assert _healthy(c.points, b.transfer(poses), faces)
+    head = healed_head()
+    mixed = head.points + 0.93 * (head.blendshapes["eyeBlinkLeft"] + head.blendshapes["eyeBlinkRight"]) \
+        + 0.25 * head.blendshapes["jawOpen"] + 0.1 * head.blendshapes["mouthPucker"]
+    assert _healthy(c.points, b.transfer(mixed[None]), faces)
+
+
+def test_the_blink_repair_leaves_open_eyes_and_rest_untouched(stylised):
+    c, b = stylised
+    np.testing.assert_array_equal(b.transfer(default_head().points), c.points)
+    posed = _pose(jawOpen=0.6, mouthSmileLeft=0.4, browInnerUp=0.5)
+    scale = np.ptp(c.points, axis=0).max()
+    assert np.abs(b.transfer(posed) - b.transfer(posed, repaired=False)).max() < 1e-6 * scale
+    closing = b.transfer(_pose(eyeBlinkLeft=1.0)) - b.transfer(_pose(eyeBlinkLeft=1.0), repaired=False)
+    assert np.abs(closing).max() > 1e-4 * scale          # ... and acts once the eye closes
+
+
+def test_the_blink_repair_is_reproducible_and_in_the_digest(stylised):
+    from dataclasses import replace
+
+    from difface_usd.characters.blinks import solve_blink_repair
+
+    c, b = stylised
+    again = solve_blink_repair(rest=b.rest, triangles=c.faces, carry=lambda p: b.transfer(p, repaired=False))
+    np.testing.assert_array_equal(again.vertices, b.blink_repair.vertices)
+    np.testing.assert_array_equal(again.changes, b.blink_repair.changes)
+    assert replace(b, blink_repair=None).digest() != b.digest()

@@ -29,7 +29,9 @@ def command(asset, prim, landmarks, out, as_json):
     report = {"asset": asset, "prim": prim, "binding": str(path), "vertexCount": binding.vertex_count,
               "meshHash": binding.mesh_hash, "scale": binding.similarity.scale, "residualsMm": binding.residuals_mm,
               "regions": {k: len(v) for k, v in binding.regions.items()},
-              "moving": int((binding.weights > 0).sum()), "seconds": round(time.perf_counter() - started, 3)}
+              "moving": int((binding.weights > 0).sum()),
+              "blinkRepairVertices": len(binding.blink_repair.vertices) if binding.blink_repair else 0,
+              "seconds": round(time.perf_counter() - started, 3)}
     if as_json:
         click.echo(json.dumps(report, indent=2, sort_keys=True))
         return
@@ -38,4 +40,7 @@ def command(asset, prim, landmarks, out, as_json):
     click.echo(f"  {binding.vertex_count} points, {report['moving']} follow the face; fit residual (template mm) "
                f"face {r['faceMedian']:.2f} median / {r['faceP95']:.2f} p95, lips {r['lipsMedian']:.2f} / "
                f"{r['lipsP95']:.2f}, jaw {r['jawMedian']:.2f} / {r['jawP95']:.2f}")
+    if report["blinkRepairVertices"]:
+        click.echo(f"  blink repair: {report['blinkRepairVertices']} points around the eyes keep their triangles "
+                   f"from folding as the lids close")
     click.echo(f"  reference {path.name} in shots instead of the asset, then `difface process SHOT`")

@@ -12,13 +12,15 @@ from __future__ import annotations
 
 import functools
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
 import trimesh
 
+from difface_usd.assets.healing import healed_blinks
 from difface_usd.characters.alignment import Similarity, auto_align, landmark_align, refine
+from difface_usd.characters.blinks import BlinkRepair, solve_blink_repair
 from difface_usd.characters.fit import fit_template
 from difface_usd.characters.mesh import CharacterMesh
 from difface_usd.characters.regions import component_labels, derive_regions, main_component_mask
@@ -63,6 +65,7 @@ class Binding:
     pivot: np.ndarray                # [3] derived neck pivot, character space
     regions: dict[str, np.ndarray] = field(default_factory=dict)
     residuals_mm: dict[str, float] = field(default_factory=dict)
+    blink_repair: BlinkRepair | None = None   # the character's own eye corners (characters.blinks)
 
     @property
     def vertex_count(self) -> int:
@@ -74,6 +77,9 @@ class Binding:
         for a in (self.fitted, self.triangles, self.barycentrics, self.offsets, self.weights,
                   self.similarity.matrix(), self.rest, self.inverse_vertices, self.inverse_weights):
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        if self.blink_repair:
+            for a in (self.blink_repair.vertices, self.blink_repair.changes, self.blink_repair.knots):
+                h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
         return h.hexdigest()
 
     @functools.cached_property
@@ -146,9 +152,10 @@ class Binding:
         labels = component_labels(self.template_faces, len(self.template_points))
         return labels == labels[self.template_faces[self.triangles[0], 0]]
 
-    def transfer(self, template_points: np.ndarray) -> np.ndarray:
+    def transfer(self, template_points: np.ndarray, *, repaired: bool = True) -> np.ndarray:
         """Deformed template points ``[..., Vt, 3]`` (template space, metres) -> the character's
-        points ``[..., Vc, 3]`` in its own space (float32).
+        points ``[..., Vc, 3]`` in its own space (float32); ``repaired``: with the binding's blink
+        repair added (``characters.blinks``; the bind itself solves it on the unrepaired transfer).
 
         A bound point moves with the point below it on the template (the barycentric blend of its
         triangle's corner motion, ``B d``), and its offset from that point (the fit's shape change
@@ -185,6 +192,8 @@ class Binding:
             rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
             moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
             out[start:start + c] = (rest + weights * moved).transpose(1, 0, 2)
+        if repaired and self.blink_repair:
+            self.blink_repair.apply(out, flat, self.template_points)
         return out.reshape(*lead, self.vertex_count, 3)
 
     def to_template(self, character_points: np.ndarray) -> np.ndarray:
@@ -362,11 +371,16 @@ def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
     pivot = similarity.invert(template.pivot + (fit.points - template.points)[template.skin].mean(axis=0))
     regions = derive_regions(template, fit.points, surface.vertices, triangles=triangles,
                              barycentrics=barycentrics, weights=weights, components=main)
-    return Binding(template_points=template.points, template_faces=template.faces, fitted=fit.points,
-                   triangles=triangles, barycentrics=barycentrics, offsets=offsets, weights=weights,
-                   similarity=similarity, rest=mesh.points, inverse_vertices=inverse_vertices,
-                   inverse_weights=inverse_weights, mesh_hash=mesh.hash, template_hash=template.hash,
-                   pivot=pivot, regions=regions, residuals_mm=residuals)
+    binding = Binding(template_points=template.points, template_faces=template.faces, fitted=fit.points,
+                      triangles=triangles, barycentrics=barycentrics, offsets=offsets, weights=weights,
+                      similarity=similarity, rest=mesh.points, inverse_vertices=inverse_vertices,
+                      inverse_weights=inverse_weights, mesh_hash=mesh.hash, template_hash=template.hash,
+                      pivot=pivot, regions=regions, residuals_mm=residuals)
+    if not healed_blinks().applies_to(template.points):
+        return binding          # the repair follows the shipped head's healed blinks
+    repair = solve_blink_repair(rest=mesh.points, triangles=mesh.triangles,
+                                carry=functools.partial(binding.transfer, repaired=False))
+    return replace(binding, blink_repair=repair)
 
 
 def _skin_part(template: Template, surface: trimesh.Trimesh) -> np.ndarray:

@@ -15,6 +15,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from difface_usd.characters.alignment import Similarity
 from difface_usd.characters.binding import Binding
+from difface_usd.characters.blinks import BlinkRepair
 from difface_usd.characters.mesh import CharacterMesh, mesh_hash
 from difface_usd.characters.template import default_template
 from difface_usd.errors import BindingError, StageError
@@ -76,6 +77,28 @@ def author_binding(prim: Usd.Prim, binding: Binding) -> None:
     _set(prim, "regionIndices", V.IntArray, Vt.IntArray.FromNumpy(ids))
     _set(prim, "residualNames", V.TokenArray, Vt.TokenArray(list(binding.residuals_mm)))
     _set(prim, "residuals", V.FloatArray, Vt.FloatArray([float(v) for v in binding.residuals_mm.values()]))
+    repair = binding.blink_repair or BlinkRepair.empty()
+    _set(prim, "blinkRepairKnots", V.FloatArray, Vt.FloatArray.FromNumpy(repair.knots.astype(np.float32)))
+    _set(prim, "blinkRepairVertices", V.IntArray, Vt.IntArray.FromNumpy(repair.vertices.astype(np.int32)))
+    _set(prim, "blinkRepairChanges", V.Vector3fArray,
+         Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(repair.changes, np.float32).reshape(-1, 3)))
+
+
+def _blink_repair(prim: Usd.Prim, n_vertices: int) -> BlinkRepair | None:
+    """The stored blink repair, checked; None for a binding written before it existed."""
+    if prim.GetAttribute(attr_name("blinkRepairVertices")).Get() is None:
+        return None
+    knots = _array(prim, "blinkRepairKnots").astype(np.float64)
+    vertices = _array(prim, "blinkRepairVertices").astype(np.int64)
+    changes = _array(prim, "blinkRepairChanges").astype(np.float64)
+    empty = BlinkRepair.empty()
+    shape = (empty.changes.shape[0], len(knots) - 1, len(vertices), 3)
+    if (len(knots) < 2 or knots[0] != 0 or not (np.diff(knots) > 0).all() or changes.size != int(np.prod(shape))
+            or (len(vertices) and not (0 <= vertices.min() and vertices.max() < n_vertices))
+            or not np.isfinite(changes).all()):
+        raise BindingError(f"{prim.GetPath()}: its {attr_name('blinkRepair')}* attributes are inconsistent "
+                           f"(knots, vertex ids in 0..{n_vertices - 1}, {shape} finite changes); run difface bind again")
+    return BlinkRepair(vertices, changes.reshape(shape), knots)
 
 
 def default_binding_path(asset: str | os.PathLike) -> Path:
@@ -99,8 +122,10 @@ def write_binding_layer(asset: str | os.PathLike, prim_path: str, binding: Bindi
             layer.pseudoRoot.SetInfo(key, source.pseudoRoot.GetInfo(key))
     if source.HasDefaultPrim():
         layer.defaultPrim = source.defaultPrim
+    repaired = len(binding.blink_repair.vertices) if binding.blink_repair else 0
     layer.customLayerData = {"difface": {"binding": str(prim_path), "vertexCount": binding.vertex_count,
-                                         "meshHash": binding.mesh_hash, "residualsMm": binding.residuals_mm}}
+                                         "meshHash": binding.mesh_hash, "residualsMm": binding.residuals_mm,
+                                         "blinkRepairVertices": repaired}}
     stage = Usd.Stage.Open(layer)
     author_binding(stage.OverridePrim(prim_path), binding)
     del stage            # sublayer the asset only now: composing it from an anonymous layer cannot resolve it
@@ -149,7 +174,8 @@ def read_binding(prim: Usd.Prim) -> Binding | None:
     return Binding(template_points=template.points, template_faces=template.faces,
                    similarity=Similarity.from_matrix(np.array(get("transform"))), rest=mesh.points,
                    mesh_hash=mesh.hash, template_hash=template.hash, pivot=np.asarray(get("pivot"), np.float64),
-                   regions=regions, residuals_mm=residuals, **arrays)
+                   regions=regions, residuals_mm=residuals, blink_repair=_blink_repair(prim, mesh.n_vertices),
+                   **arrays)
 
 
 def mesh_regions(prim: Usd.Prim) -> dict[str, np.ndarray]:
