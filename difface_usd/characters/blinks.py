@@ -27,17 +27,18 @@ from difface_usd.assets.healing import HEALED_TARGETS, healed_blinks, healed_hea
 
 KNOTS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.2)   # closure levels the change is stored at (0: none)
 PATH = (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0, 1.1, 1.2)   # both eyes closing, nothing else
-SOLVE_POSES, CHECK_POSES = 48, 192         # random speech poses solved on, and checked after
+SOLVE_POSES, CHECK_POSES = 24, 192         # random speech poses solved on, and checked after
 SEED = 0
 LIMIT = 2.7                 # edge ratio the solve keeps within [1/LIMIT, LIMIT] (the rule is 3)
 MIN_AREA = 0.2              # oriented area / rest area the solve keeps above (the rule is 0)
 SEED_AREA, SEED_LIMIT = 0.25, 2.85   # a triangle past these at some pose seeds the repair patch
 RINGS = 3                   # rings of vertices around the seeds that may move
-ROUNDS = 3                  # patch grown and solved again while triangles outside it still break
+ROUNDS = 2                  # patch grown and solved again while triangles outside it still break
+ADDED_POSES = 8             # ... with the checked poses that broke most joining the solve
 MARGIN = 0.85               # vertices a blink moves by more than this share of its largest motion: the lid margin
 MARGIN_WEIGHT = 100.0
 PENALTIES = (1e3, 1e4)
-MAX_ITERATIONS = 100
+MAX_ITERATIONS = 60
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,7 +131,7 @@ def blink_poses(kind: str = "solve") -> tuple[np.ndarray, np.ndarray]:
     return poses, closure
 
 
-ACTIVE_AREA, ACTIVE_LIMIT = 0.6, 2.0      # a (pose, triangle or edge) term is evaluated once it comes this near the rule
+ACTIVE_AREA, ACTIVE_LIMIT = 0.4, 2.3      # a (pose, triangle or edge) term is evaluated once it comes this near the rule
 
 
 class _Problem:
@@ -271,25 +272,33 @@ def _put(selector: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
     return np.asarray(selector @ flat).reshape(-1, s, 3).transpose(1, 0, 2)
 
 
+class TriangleHealth:
+    """The rule a character's triangles must keep at every frame: no flip (oriented area at or
+    below ``area`` of the rest area) and no edge outside [1/limit, limit] of its rest length."""
+
+    def __init__(self, rest: np.ndarray, triangles: np.ndarray):
+        corners = [rest[triangles[:, i]] for i in range(3)]
+        self.triangles = triangles
+        self.normal0 = _cross(corners[1] - corners[0], corners[2] - corners[0])
+        self.area0 = np.einsum("ij,ij->i", self.normal0, self.normal0)
+        self.length0 = np.stack([np.linalg.norm(corners[(i + 1) % 3] - corners[i], axis=1) for i in range(3)], 1)
+
+    def breaking(self, frames: np.ndarray, *, area: float = 0.0, limit: float = 3.0) -> np.ndarray:
+        """[N, T] bool: which triangles break the rule at each of ``frames`` [N, V, 3]."""
+        t = self.triangles
+        out = np.empty((len(frames), len(t)), bool)
+        for n, frame in enumerate(frames):
+            c = [frame[t[:, i]] for i in range(3)]
+            ratio = np.einsum("ij,ij->i", _cross(c[1] - c[0], c[2] - c[0]), self.normal0) / self.area0
+            length = np.stack([np.linalg.norm(c[(i + 1) % 3] - c[i], axis=1) for i in range(3)], 1) / self.length0
+            out[n] = (ratio <= area) | (length > limit).any(axis=1) | (length < 1.0 / limit).any(axis=1)
+        return out
+
+
 def breaking_triangles(rest: np.ndarray, frames: np.ndarray, triangles: np.ndarray, *,
                        area: float = 0.0, limit: float = 3.0) -> np.ndarray:
-    """Ids of ``triangles`` whose oriented area falls to ``area`` of its rest area, or one of whose
-    edges leaves [1/limit, limit] of its rest length, at some frame of ``frames`` [N, V, 3]."""
-    corners = [rest[triangles[:, i]] for i in range(3)]
-    normal0 = _cross(corners[1] - corners[0], corners[2] - corners[0])
-    length0 = np.stack([np.linalg.norm(corners[(i + 1) % 3] - corners[i], axis=1) for i in range(3)], 1)
-    bad = np.zeros(len(triangles), bool)
-    for frame in frames:
-        c = [frame[triangles[:, i]] for i in range(3)]
-        ratio = np.einsum("ij,ij->i", _cross(c[1] - c[0], c[2] - c[0]), normal0) / np.einsum("ij,ij->i", normal0, normal0)
-        length = np.stack([np.linalg.norm(c[(i + 1) % 3] - c[i], axis=1) for i in range(3)], 1) / length0
-        bad |= (ratio <= area) | (length > limit).any(axis=1) | (length < 1.0 / limit).any(axis=1)
-    return np.flatnonzero(bad)
-
-
-def breaking_poses(rest: np.ndarray, frames: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """[N] bool: the frames at which some triangle breaks the rule (flips, or an edge past 3x)."""
-    return np.array([len(breaking_triangles(rest, frame[None], triangles)) > 0 for frame in frames], bool)
+    """Ids of ``triangles`` that break the rule (``TriangleHealth``) at some frame of ``frames``."""
+    return np.flatnonzero(TriangleHealth(rest, triangles).breaking(frames, area=area, limit=limit).any(axis=0))
 
 
 def _grow(seed: np.ndarray, adjacency: sp.csr_matrix, rings: int) -> np.ndarray:
@@ -324,7 +333,8 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
     moving = moves > 1e-6 * max(float(moves.max()), 1e-30)
     live = triangles[moving[triangles].any(axis=1)]
     check, check_closure = character.poses("check")
-    seeds = live[breaking_triangles(rest, np.concatenate([carried, check]), live, area=SEED_AREA, limit=SEED_LIMIT)]
+    health = TriangleHealth(rest, live)
+    seeds = live[health.breaking(np.concatenate([carried, check]), area=SEED_AREA, limit=SEED_LIMIT).any(axis=0)]
     if len(seeds) == 0:
         return BlinkRepair.empty()
     edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
@@ -349,11 +359,13 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
         repair = _repair(patch, owner[patch], x)
         fixed = check.copy()
         fixed[:, patch] += repair.offsets_at(check_closure)
-        broken = breaking_poses(rest, fixed, live)
-        if not broken.any():
+        breaking = health.breaking(fixed)                                    # [N, T]
+        if not breaking.any():
             break
-        seeds = live[breaking_triangles(rest, fixed[broken], live)]
-        carried, closure = np.concatenate([carried, check[broken]]), np.concatenate([closure, check_closure[broken]])
+        seeds = live[breaking.any(axis=0)]
+        broken = breaking.sum(axis=1)
+        worst = np.argsort(-broken, kind="stable")[:min(ADDED_POSES, int((broken > 0).sum()))]
+        carried, closure = np.concatenate([carried, check[worst]]), np.concatenate([closure, check_closure[worst]])
     return repair
 
 
