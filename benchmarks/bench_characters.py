@@ -7,6 +7,11 @@ are made with ``difface_usd.characters.make``, bound, and processed with the bun
 and the same seed as a shot of the default head itself (30 tcps: no resampling between them).
 
     .venv/bin/python benchmarks/bench_characters.py [--seed 0] [--steps N --sampler ddim]
+        [--data CORPUS --split unseen_voice --clips N]
+
+With ``--data``, also the model card's closure and open-vowel rules over corpus clips: each clip
+synthesized once on the default head (model defaults), carried onto each character through its
+binding, and scored on the default head's and on the character's derived lip midlines.
 """
 from __future__ import annotations
 
@@ -127,11 +132,47 @@ def compare(shots: dict, phonemes, args) -> dict:
     return report
 
 
+def corpus_rates(shots: dict, args) -> dict:
+    """Closure and open-vowel rates over ``args.clips`` corpus clips: default head vs characters."""
+    from difface_usd.assets import default_head
+    from difface_usd.datasets import open_dataset
+    from difface_usd.engine.api import load_models, synthesize
+    from difface_usd.metrics import bilabial_closure_rate, open_vowel_rate
+
+    head, models = default_head(), load_models(None)
+    dataset = open_dataset(args.data, split=args.split)
+    lips = {"default": (head.regions["lip_upper_mid"], head.regions["lip_lower_mid"], None)}
+    for kind in ("remeshed", "stylised"):
+        r = shots[kind]["binding"].regions
+        lips[kind] = (r["lip_upper_mid"], r["lip_lower_mid"], shots[kind]["binding"])
+    rates = {kind: {"closure": [], "openVowels": []} for kind in lips}
+    worst = {kind: {"flipped": 0, "maxStretch": 0.0, "maxSquash": 0.0} for kind in ("remeshed", "stylised")}
+    for i in range(min(args.clips, len(dataset))):
+        clip = dataset[i]
+        phonemes = clip.meta["phonemes"]
+        face = synthesize((clip.audio, clip.sample_rate), model=models, seed=args.seed + i, parts=("face",)).face[0]
+        for kind, (up, low, binding) in lips.items():
+            frames = face if binding is None else binding.transfer(face)
+            rates[kind]["closure"].append(bilabial_closure_rate(frames, up, low, phonemes, models.face.fps))
+            rates[kind]["openVowels"].append(open_vowel_rate(frames, up, low, phonemes, models.face.fps))
+            if binding is not None:
+                health = triangle_health(binding.rest, frames, shots[kind]["triangles"], binding.weights > 0)
+                worst[kind] = {"flipped": max(worst[kind]["flipped"], health["flipped"]),
+                               **{k: max(worst[kind][k], health[k]) for k in ("maxStretch", "maxSquash")}}
+    out = {kind: {k: round(float(np.nanmean(v)), 4) for k, v in r.items()} for kind, r in rates.items()}
+    for kind, w in worst.items():           # the worst clip's triangle figures
+        out[kind].update({f"worstClip{k[0].upper()}{k[1:]}": v for k, v in w.items()})
+    return {"split": args.split, "clips": min(args.clips, len(dataset)), **out}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--sampler", default=None)
+    parser.add_argument("--data", default=None, help="corpus folder: also score closures and open vowels over its clips")
+    parser.add_argument("--split", default="unseen_voice")
+    parser.add_argument("--clips", type=int, default=40)
     args = parser.parse_args()
     import difface_usd
 
@@ -143,6 +184,8 @@ def main() -> None:
             s["seconds"], s["timings"] = process(s["shot"], args)
             s["frames"] = composed_points(s["shot"], s["prim"])
         report = compare(shots, phonemes, args)
+        if args.data:
+            report["corpus"] = corpus_rates(shots, args)
     report["settings"] = {"seed": args.seed, "steps": args.steps, "sampler": args.sampler, "tcps": TCPS}
     print(json.dumps(report, indent=2, default=float))
 

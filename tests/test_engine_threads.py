@@ -51,13 +51,27 @@ def test_loops_run_at_the_sampling_count_and_the_caller_keeps_its_own(tiny_model
 
 
 @pytest.mark.parametrize("shipped", [False, True])
-def test_same_bits_at_any_sampling_thread_count(tiny_model, shipped, monkeypatch, two_threads):
+def test_the_default_gives_the_same_bits_whatever_the_callers_thread_count(tiny_model, shipped, monkeypatch):
+    """Sampling runs on one thread unless told otherwise, and Whisper's products give the same bits
+    at 1 and 2 threads: a result does not depend on the machine's core count. The opt-in
+    ``$DIFFACE_SAMPLING_THREADS=2`` may move the last bit on some CPUs (seen on an AMD EPYC:
+    6e-8 on the face), never more than float32 rounding."""
     models = load_models(None if shipped else tiny_model)
     audio = _speech_like(1.3, seed=3)
-    one = synthesize(audio, model=models, steps=3, sampler="ddpm", guidance=0.5, seed=7, samples=2)
-    monkeypatch.setenv(ENV, "2")
-    two = synthesize(audio, model=models, steps=3, sampler="ddpm", guidance=0.5, seed=7, samples=2)
+    run = lambda: synthesize(audio, model=models, steps=3, sampler="ddpm", guidance=0.5, seed=7, samples=2)  # noqa: E731
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        one = run()
+        torch.set_num_threads(2)
+        two = run()
+        monkeypatch.setenv(ENV, "2")
+        override = run()
+    finally:
+        torch.set_num_threads(before)
     assert np.array_equal(one.face, two.face) and np.array_equal(one.head, two.head)
+    np.testing.assert_allclose(override.face, two.face, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(override.head, two.head, rtol=0, atol=1e-6)
 
 
 @pytest.mark.parametrize("raw", ["0", "-1", "two", "1.5"])

@@ -4,8 +4,9 @@ A denoising step is a few dozen small matrix products (64-256 channels over a fe
 Split over threads, each pays the wake-up and hand-off of the thread pool, which costs more than
 the arithmetic it shares. ``benchmarks/bench_threads.py`` on a 2-core Xeon (shipped models,
 DDPM-500, CFG 0.5, face + head loops, load average 3.5): a 2 s line 0.87 s at 1 thread and 1.81 s
-at 2; a 60 s line 17.9 s and 22.2 s. Results are the same bits at any count (checked by
-``tests/test_engine_threads.py``). The audio encoder (large products) keeps the process's setting;
+at 2; a 60 s line 17.9 s and 22.2 s. At the default a result does not depend on the process's
+thread count (``tests/test_engine_threads.py``); an override may move the last bit on some CPUs
+(an AMD EPYC: up to 6e-8). The audio encoder (large products) keeps the process's setting;
 more cores are used by more processes, one line or batch each (``difface batch`` starts one per
 CPU; ``--executor dask --workers N`` starts N single-threaded workers; docs/farm.md).
 """
