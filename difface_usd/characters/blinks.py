@@ -39,6 +39,7 @@ MARGIN = 0.85               # vertices a blink moves by more than this share of 
 MARGIN_WEIGHT = 100.0
 PENALTIES = (1e3, 1e4)
 MAX_ITERATIONS = 60
+ACTIVATIONS = 2             # solves per penalty weight while new terms come near the rule
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,7 +239,7 @@ class _Problem:
                 fit, g_fit = self.prior(z)
                 pen, g_pen = self.penalty(z)
                 return fit + mu * pen, (g_fit + mu * g_pen).ravel()
-            for _ in range(ROUNDS):
+            for _ in range(ACTIVATIONS):
                 x = minimize(energy, x.ravel(), jac=True, method="L-BFGS-B",
                              options={"maxiter": MAX_ITERATIONS, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12}).x.reshape(shape)
                 if not self.activate(x):
