@@ -25,6 +25,7 @@ from difface_usd.characters.fit import fit_template
 from difface_usd.characters.mesh import CharacterMesh
 from difface_usd.characters.regions import component_labels, derive_regions, main_component_mask
 from difface_usd.characters.template import Template, default_template
+from difface_usd.characters.vectors import cross
 from difface_usd.errors import BindingError
 
 NOT_A_HEAD = 0.006          # m: 75th-percentile distance of the rigidly aligned face skin beyond this: no head
@@ -205,13 +206,6 @@ class Binding:
         return (self.template_points + around).astype(np.float32)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` over the last axis, written out (several times faster on large batches)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.sqrt(np.einsum("...i,...i->...", v, v)), 1e-12)[..., None]
 
@@ -221,8 +215,8 @@ def _orthonormal_frames(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
     the first edge's direction, the in-plane perpendicular and the unit normal."""
     a = points[corners[0]]
     e1, e2 = points[corners[1]] - a, points[corners[2]] - a
-    x, z = _unit(e1), _unit(_cross(e1, e2))
-    return np.stack([x, _cross(z, x), z], axis=-1)
+    x, z = _unit(e1), _unit(cross(e1, e2))
+    return np.stack([x, cross(z, x), z], axis=-1)
 
 
 def _cloud(mesh: CharacterMesh) -> np.ndarray:

@@ -24,6 +24,7 @@ from scipy.optimize import minimize
 
 from difface_usd.assets.arkit import ARKIT_INDEX
 from difface_usd.assets.healing import HEALED_TARGETS, healed_blinks, healed_head
+from difface_usd.characters.vectors import cross
 
 KNOTS = (0.0, 0.25, 0.5, 0.75, 1.0, 1.2)   # closure levels the change is stored at (0: none)
 PATH = (0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0, 1.1, 1.2)   # both eyes closing, nothing else
@@ -150,8 +151,8 @@ class _Problem:
         self.faces = triangles[inside[triangles].any(axis=1)]
         f = self.faces
         self.edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-        self.normal0 = _cross(rest[f[:, 1]] - rest[f[:, 0]], rest[f[:, 2]] - rest[f[:, 0]])
-        self.area0 = np.einsum("ij,ij->i", self.normal0, self.normal0)
+        at_rest = TriangleHealth(rest, f)
+        self.normal0, self.area0 = at_rest.normal0, at_rest.area0
         self.length0 = np.linalg.norm(rest[self.edges[:, 0]] - rest[self.edges[:, 1]], axis=1)
         self.index = np.full(len(rest), -1)
         self.index[patch] = np.arange(len(patch))
@@ -170,7 +171,7 @@ class _Problem:
     def activate(self, x: np.ndarray) -> bool:
         """Add the terms that came near the rule at ``x``; True if any was added."""
         p, f, e = self.positions(x), self.faces, self.edges
-        ratio = (_cross(p[:, f[:, 1]] - p[:, f[:, 0]], p[:, f[:, 2]] - p[:, f[:, 0]]) * self.normal0).sum(-1) / self.area0
+        ratio = (cross(p[:, f[:, 1]] - p[:, f[:, 0]], p[:, f[:, 2]] - p[:, f[:, 0]]) * self.normal0).sum(-1) / self.area0
         r = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) / self.length0
         added = False
         for name, near in (("tri_terms", ratio < ACTIVE_AREA), ("edge_terms", (r > ACTIVE_LIMIT) | (r < 1.0 / ACTIVE_LIMIT))):
@@ -215,9 +216,9 @@ class _Problem:
         tt, ee = self.tri_terms[1], self.edge_terms[1]
         u, v = point["b"] - point["a"], point["c"] - point["a"]
         n0, area0 = self.normal0[tt], self.area0[tt]
-        low = np.maximum(MIN_AREA - (_cross(u, v) * n0).sum(-1) / area0, 0.0)
+        low = np.maximum(MIN_AREA - (cross(u, v) * n0).sum(-1) / area0, 0.0)
         coef = (-2.0 * low / area0)[:, None]
-        db, dc = coef * _cross(v, n0), coef * _cross(n0, u)
+        db, dc = coef * cross(v, n0), coef * cross(n0, u)
         d = point["i"] - point["j"]
         length = np.sqrt((d * d).sum(-1))
         r = length / self.length0[ee]
@@ -247,30 +248,10 @@ class _Problem:
         return x
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` over the last axis, written out (several times faster on these batches)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1], a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
-
-
 def _selector(ids: np.ndarray, n: int) -> sp.csr_matrix:
     """[P, n_items] 0/1 map of patch vertices to items (an item whose vertex is outside: no entry)."""
     ok = ids >= 0
     return sp.csr_matrix((np.ones(int(ok.sum())), (ids[ok], np.flatnonzero(ok))), shape=(n, len(ids)))
-
-
-def _take(selector: sp.csr_matrix, change: np.ndarray) -> np.ndarray:
-    """[S, items, 3]: each item's vertex change (0 outside the patch)."""
-    s, p, _ = change.shape
-    flat = change.transpose(1, 0, 2).reshape(p, 3 * s)
-    return np.asarray(selector.T @ flat).reshape(-1, s, 3).transpose(1, 0, 2)
-
-
-def _put(selector: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
-    """[S, P, 3]: per-item values summed onto their patch vertices."""
-    s, n, _ = values.shape
-    flat = values.transpose(1, 0, 2).reshape(n, 3 * s)
-    return np.asarray(selector @ flat).reshape(-1, s, 3).transpose(1, 0, 2)
 
 
 class TriangleHealth:
@@ -280,7 +261,7 @@ class TriangleHealth:
     def __init__(self, rest: np.ndarray, triangles: np.ndarray):
         corners = [rest[triangles[:, i]] for i in range(3)]
         self.triangles = triangles
-        self.normal0 = _cross(corners[1] - corners[0], corners[2] - corners[0])
+        self.normal0 = cross(corners[1] - corners[0], corners[2] - corners[0])
         self.area0 = np.einsum("ij,ij->i", self.normal0, self.normal0)
         self.length0 = np.stack([np.linalg.norm(corners[(i + 1) % 3] - corners[i], axis=1) for i in range(3)], 1)
 
@@ -290,7 +271,7 @@ class TriangleHealth:
         out = np.empty((len(frames), len(t)), bool)
         for n, frame in enumerate(frames):
             c = [frame[t[:, i]] for i in range(3)]
-            ratio = np.einsum("ij,ij->i", _cross(c[1] - c[0], c[2] - c[0]), self.normal0) / self.area0
+            ratio = np.einsum("ij,ij->i", cross(c[1] - c[0], c[2] - c[0]), self.normal0) / self.area0
             length = np.stack([np.linalg.norm(c[(i + 1) % 3] - c[i], axis=1) for i in range(3)], 1) / self.length0
             out[n] = (ratio <= area) | (length > limit).any(axis=1) | (length < 1.0 / limit).any(axis=1)
         return out
@@ -310,30 +291,20 @@ def _grow(seed: np.ndarray, adjacency: sp.csr_matrix, rings: int) -> np.ndarray:
     return reached
 
 
-@dataclass
-class _Character:
-    """What the solve needs of the character: rest points, triangles, the unrepaired transfer."""
-
-    rest: np.ndarray
-    triangles: np.ndarray
-    carry: object
-
-    def poses(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
-        poses, closure = blink_poses(kind)
-        return np.asarray(self.carry(poses), np.float64), closure
-
-
 def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> BlinkRepair:
     """The repair for a character with ``rest`` points and ``triangles``; ``carry`` maps template
     poses [S, Vt, 3] to character points [S, Vc, 3] (the binding's transfer without repair).
     Solved on the "solve" poses, checked on the others; a triangle that still breaks there grows
     the patch and joins the solve (ROUNDS at most)."""
-    character = _Character(rest, triangles, carry)
-    carried, closure = character.poses("solve")
+    def carried_poses(kind: str) -> tuple[np.ndarray, np.ndarray]:
+        poses, closure = blink_poses(kind)
+        return np.asarray(carry(poses), np.float64), closure
+
+    carried, closure = carried_poses("solve")
     moves = np.linalg.norm(carried - rest, axis=-1).max(axis=0)
     moving = moves > 1e-6 * max(float(moves.max()), 1e-30)
     live = triangles[moving[triangles].any(axis=1)]
-    check, check_closure = character.poses("check")
+    check, check_closure = carried_poses("check")
     health = TriangleHealth(rest, live)
     seeds = live[health.breaking(np.concatenate([carried, check]), area=SEED_AREA, limit=SEED_LIMIT).any(axis=0)]
     if len(seeds) == 0:
