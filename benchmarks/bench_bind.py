@@ -1,6 +1,6 @@
 """How long `difface bind` takes on 10k- and 100k-vertex characters (the remeshed default head at
-two resolutions), split into alignment, fit and binding, plus the per-frame transfer cost of a
-real take (the bundled demo line at DDIM-10: a moving face, since the transfer skips what rests).
+two resolutions), plus the per-frame cost of the transfer and of the fold guard on a real take (the
+bundled demo line at DDIM-10: a moving face, since the transfer skips what rests).
 
     .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k]
 """
@@ -25,6 +25,7 @@ def main() -> None:
     parser.add_argument("--sizes", default="10k,100k")
     args = parser.parse_args()
     from difface_usd.characters import CharacterMesh, bind, make
+    from difface_usd.characters.folds import FoldGuard
     from difface_usd.engine.api import synthesize
     from difface_usd.shipped import DATA_DIR
 
@@ -40,10 +41,14 @@ def main() -> None:
         seconds = time.perf_counter() - started
         binding.transfer(frames[:1])
         started = time.perf_counter()
-        binding.transfer(frames)
+        carried = binding.transfer(frames)
+        middle = time.perf_counter()
+        FoldGuard.for_mesh(rest=binding.rest, triangles=mesh.triangles, moving=binding.weights > 0).apply(carried)
+        ms = 1000 / len(frames)
         report[size] = {"vertices": mesh.n_vertices, "triangles": len(mesh.triangles),
                         "bindSeconds": round(seconds, 2),
-                        "transferMsPerFrame": round((time.perf_counter() - started) / len(frames) * 1000, 2),
+                        "transferMsPerFrame": round((middle - started) * ms, 2),
+                        "foldGuardMsPerFrame": round((time.perf_counter() - middle) * ms, 2),
                         "faceMedianMm": binding.residuals_mm["faceMedian"]}
     print(json.dumps(report, indent=2))
 

@@ -93,6 +93,12 @@ def make_shots(folder: Path, audio: Path) -> dict:
     return shots
 
 
+def guard(binding, triangles):
+    from difface_usd.characters.folds import FoldGuard
+
+    return FoldGuard.for_mesh(rest=binding.rest, triangles=triangles, moving=binding.weights > 0)
+
+
 def compare(shots: dict, phonemes, args) -> dict:
     from difface_usd.assets import default_head
     from difface_usd.metrics import bilabial_closure_rate, lip_aperture, open_vowel_rate
@@ -116,9 +122,12 @@ def compare(shots: dict, phonemes, args) -> dict:
                  **triangle_health(b.rest, frames, s["triangles"], b.weights > 0)}
         synth = np.broadcast_to(head.points, (len(ref), *head.points.shape)) + (ref - head.points)
         started = time.perf_counter()
-        b.transfer(synth)
-        entry["transferSeconds"] = round(time.perf_counter() - started, 3)
-        entry["transferOverhead"] = round(entry["transferSeconds"] / (s["seconds"] - entry["transferSeconds"]), 4)
+        carried = b.transfer(synth)                                            # blink repair included
+        middle = time.perf_counter()
+        guard(b, s["triangles"]).apply(carried)
+        entry["transferSeconds"], entry["guardSeconds"] = round(middle - started, 3), round(time.perf_counter() - middle, 3)
+        spent = entry["transferSeconds"] + entry["guardSeconds"]
+        entry["transferOverhead"] = round(spent / (s["seconds"] - spent), 4)  # both, against the rest of process
         if kind == "remeshed":
             mine = lip_aperture(frames, r["lip_upper_mid"], r["lip_lower_mid"])
             theirs = lip_aperture(ref, up, low)
@@ -146,22 +155,31 @@ def corpus_rates(shots: dict, args) -> dict:
         r = shots[kind]["binding"].regions
         lips[kind] = (r["lip_upper_mid"], r["lip_lower_mid"], shots[kind]["binding"])
     rates = {kind: {"closure": [], "openVowels": []} for kind in lips}
-    worst = {kind: {"flipped": 0, "maxStretch": 0.0, "maxSquash": 0.0} for kind in ("remeshed", "stylised")}
+    worst = {kind: {"flipped": 0, "maxStretch": 0.0, "maxSquash": 0.0, "unguardedFlipped": 0, "guardedFrames": 0}
+             for kind in ("remeshed", "stylised")}
+    guards = {kind: guard(shots[kind]["binding"], shots[kind]["triangles"]) for kind in worst}
     for i in range(min(args.clips, len(dataset))):
         clip = dataset[i]
         phonemes = clip.meta["phonemes"]
         face = synthesize((clip.audio, clip.sample_rate), model=models, seed=args.seed + i, parts=("face",)).face[0]
         for kind, (up, low, binding) in lips.items():
-            frames = face if binding is None else binding.transfer(face)
+            frames = face
+            if binding is not None:                  # as `difface process` does: transfer, then the fold guard
+                carried = binding.transfer(face)
+                guarded = guards[kind].apply(carried)
+                frames, w = guarded.points, worst[kind]
+                health = triangle_health(binding.rest, frames, shots[kind]["triangles"], binding.weights > 0)
+                unguarded = triangle_health(binding.rest, carried, shots[kind]["triangles"], binding.weights > 0)
+                worst[kind] = {"flipped": max(w["flipped"], health["flipped"]),
+                               **{k: max(w[k], health[k]) for k in ("maxStretch", "maxSquash")},
+                               "unguardedFlipped": max(w["unguardedFlipped"], unguarded["flipped"]),
+                               "guardedFrames": w["guardedFrames"] + len(guarded.frames)}
             rates[kind]["closure"].append(bilabial_closure_rate(frames, up, low, phonemes, models.face.fps))
             rates[kind]["openVowels"].append(open_vowel_rate(frames, up, low, phonemes, models.face.fps))
-            if binding is not None:
-                health = triangle_health(binding.rest, frames, shots[kind]["triangles"], binding.weights > 0)
-                worst[kind] = {"flipped": max(worst[kind]["flipped"], health["flipped"]),
-                               **{k: max(worst[kind][k], health[k]) for k in ("maxStretch", "maxSquash")}}
     out = {kind: {k: round(float(np.nanmean(v)), 4) for k, v in r.items()} for kind, r in rates.items()}
-    for kind, w in worst.items():           # the worst clip's triangle figures
-        out[kind].update({f"worstClip{k[0].upper()}{k[1:]}": v for k, v in w.items()})
+    for kind, w in worst.items():           # the worst clip's triangle figures, and the frames guarded in all
+        out[kind].update({f"worstClip{k[0].upper()}{k[1:]}": v for k, v in w.items() if k != "guardedFrames"})
+        out[kind]["guardedFrames"] = w["guardedFrames"]
     return {"split": args.split, "clips": min(args.clips, len(dataset)), **out}
 
 

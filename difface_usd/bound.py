@@ -4,14 +4,18 @@ A bound mesh is synthesized on the model's own template and carried onto the cha
 its binding. Keyframes and kept frames are authored in the character's points: they are mapped
 into template space for the engine, and after the transfer each keyframe's remaining difference
 is spread to its neighbours (raised cosine) and the keys and kept frames pasted exactly, so every
-edit is met bit for bit on the character. Meshes without a binding pass through unchanged.
+edit is met bit for bit on the character. Between the two, the fold guard (``characters.folds``)
+changes the few frames where a character triangle comes near folding. Meshes without a binding
+pass through unchanged.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from difface_usd.characters.folds import FoldGuard
 from difface_usd.characters.template import template_hash
 from difface_usd.errors import TopologyError
+from difface_usd.polygons import fan_triangles
 
 KEY_BLEND_SECONDS = 0.2     # how far a keyframe's transfer residual is spread on either side
 
@@ -80,3 +84,24 @@ def blend_keys(result: np.ndarray, plan, tcps: float) -> np.ndarray:
         residual = np.asarray(value, np.float64) - out[:, frame]           # [S, V, 3]
         out += weight[None, :, None, None] * residual[:, None]
     return out.astype(result.dtype)
+
+
+def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None]:
+    """``result [S, N, V, 3]`` of a bound mesh with the fold guard applied to each sample, keys
+    and kept frames left as they are; and what it did for the result's provenance (the stage time
+    codes it changed in any sample, those still breaking the rule, the largest change in mesh
+    units). None for a mesh without a binding."""
+    face, part = plan.target.face, plan.face
+    if plan.binding is None or face is None:
+        return result, None
+    guard = FoldGuard.for_mesh(rest=plan.binding.rest, triangles=fan_triangles(face.face_counts, face.face_indices),
+                               moving=plan.binding.weights > 0)
+    fixed = set(part.keys) if part is not None else set()
+    if part is not None and part.current is not None:
+        fixed |= set(np.flatnonzero(~part.regenerate).tolist())
+    runs = [guard.apply(sample, fixed=sorted(fixed)) for sample in result]
+    times = shot.times
+    record = {"frames": [float(times[f]) for f in sorted({f for r in runs for f in r.frames})],
+              "unresolved": [float(times[f]) for f in sorted({f for r in runs for f in r.unresolved})],
+              "maxChange": float(np.float32(max(r.max_change for r in runs)))}
+    return np.stack([r.points for r in runs]), record

@@ -15,6 +15,7 @@ from typing import Callable
 import numpy as np
 
 from difface_usd import __version__, bound
+from difface_usd.characters import folds
 from difface_usd.errors import EditError, OutputError, StageError, TopologyError
 from difface_usd.limits import check_overrides
 from difface_usd.stage.composition import check_after_writing, check_before_sampling
@@ -129,6 +130,8 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
             "facePlan": _part_fingerprint(plan.face), "headPlan": _part_fingerprint(plan.head),
             "binding": plan.binding.digest() if plan.binding is not None else None,
         })
+        if plan.binding is not None:       # only then: unbound requests keep their earlier hashes
+            items[-1]["foldGuard"] = folds.SETTINGS
         if plan.skel is not None:          # only then: points-only requests keep their earlier hashes
             items[-1]["skel"] = plan.skel.fingerprint()
     from difface_usd.assets.healing import healed_blinks_digest
@@ -193,8 +196,10 @@ def synthesize_target(plan: Plan, models, progress=None, synthesizer=None) -> tu
     if t.face is not None:
         result.face_path = t.face.path
         face = synthesis.face if plan.skel and plan.skel.retarget else bound.from_engine(plan, synthesis.face)
-        on_stage = face_on_stage(face, synthesis.fps, t.shot)
-        result.points = paste(bound.blend_keys(on_stage, plan, t.shot.tcps), plan.face)
+        on_stage = bound.blend_keys(face_on_stage(face, synthesis.fps, t.shot), plan, t.shot.tcps)
+        if not (plan.skel and plan.skel.retarget):          # ARKit-driven points are the rig's own
+            on_stage, result.fold_guard = bound.guard_folds(on_stage, plan, t.shot)
+        result.points = paste(on_stage, plan.face)
     if t.head is not None:
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
         result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
@@ -310,6 +315,8 @@ def synthesize_all(plans: list[Plan], loaded: dict, progress=None, synthesizer=N
         result, engine_prov = synthesize_target(plan, loaded[plan.target.settings.model or ""], report, synthesizer)
         results.append(result)
         engine[driver] = {"prims": plan.target.prims, "engine": engine_record(engine_prov)}
+        if plan.binding is not None:
+            engine[driver]["binding"] = {"digest": plan.binding.digest(), "foldGuard": result.fold_guard}
         if result.skel is not None:
             engine[driver]["blendShapes"] = result.skel.provenance
     return results, engine

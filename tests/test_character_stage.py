@@ -271,3 +271,49 @@ def test_the_blink_repair_round_trips_through_the_overlay_and_is_checked_on_read
     layer.GetAttributeAtPath(f"{MESH}.difface:binding:blinkRepairVertices").default = [3, 7, 11, 1740]
     with pytest.raises(BindingError, match=f"{MESH}: its difface:binding:blinkRepair.* attributes are inconsistent"):
         read_binding(written.GetPrimAtPath(MESH))
+
+
+def _fold_one_vertex(points: np.ndarray, triangles: np.ndarray, vertex: int) -> np.ndarray:
+    """``points`` with ``vertex`` mirrored across the opposite edge of one of its triangles: that
+    triangle flips."""
+    tri = triangles[np.flatnonzero((triangles == vertex).any(axis=1))[0]]
+    a, b = (points[v] for v in tri if v != vertex)
+    p = points[vertex]
+    foot = a + np.dot(p - a, b - a) / np.dot(b - a, b - a) * (b - a)
+    out = points.copy()
+    out[vertex] = p + 2.0 * (foot - p)
+    return out
+
+
+def test_a_folding_keyframe_is_met_exactly_and_the_guard_unfolds_the_frames_eased_into_it(bound, tmp_path):
+    """A key that flips a triangle is the artist's: it is met bit for bit. The frames the key's
+    change is eased into would fold too; the fold guard unfolds them, and says so in the result's
+    provenance (with the binding's digest)."""
+    from difface_usd.characters.health import TriangleHealth
+    from difface_usd.polygons import fan_triangles
+
+    _, _, overlay, _ = bound
+    shot = _shot(tmp_path, overlay, tcps=24.0)
+    process_stage(shot, attach=True, **FAST)
+    _, base = _points(shot)
+    stage = Usd.Stage.Open(str(shot))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath(GEO))
+    binding = read_binding(mesh.GetPrim())
+    triangles = fan_triangles(np.asarray(mesh.GetFaceVertexCountsAttr().Get()),
+                              np.asarray(mesh.GetFaceVertexIndicesAttr().Get()))
+    live = triangles[(binding.weights > 0)[triangles].any(axis=1)]
+    health = TriangleHealth(binding.rest, live)
+    assert not health.breaking(base).any()
+    key = _fold_one_vertex(base[10].astype(np.float64), live, int(binding.regions["jaw"][0])).astype(np.float32)
+    assert health.breaking(key[None]).any()
+    add_edit_layer(shot, GEO, "fold", [(6, 16)], keys={11: key})
+    summary = process_stage(shot, attach=True, **FAST)
+    times, edited = _points(shot)
+    np.testing.assert_array_equal(edited[10], key)                          # the key, exactly
+    breaking = health.breaking(edited).any(axis=1)
+    assert breaking[10] and breaking.sum() == 1                             # ... and only the key folds
+    record = dict(Sdf.Layer.FindOrOpen(summary.output).customLayerData["difface"]["targets"][GEO]["binding"])
+    assert record["digest"] == binding.digest()
+    guarded = list(record["foldGuard"]["frames"])
+    assert guarded and 11.0 not in guarded and all(6 <= t <= 16 for t in guarded)
+    assert list(record["foldGuard"]["unresolved"]) == [] and record["foldGuard"]["maxChange"] > 0

@@ -199,7 +199,7 @@ def test_characters_import_neither_pxr_nor_torch():
 
 
 def _healthy(rest, frames, faces):
-    from difface_usd.characters.blinks import breaking_triangles
+    from difface_usd.characters.health import breaking_triangles
 
     return len(breaking_triangles(rest, frames, faces)) == 0
 
@@ -244,3 +244,47 @@ def test_the_blink_repair_is_reproducible_and_in_the_digest(stylised):
     np.testing.assert_array_equal(again.vertices, b.blink_repair.vertices)
     np.testing.assert_array_equal(again.changes, b.blink_repair.changes)
     assert replace(b, blink_repair=None).digest() != b.digest()
+
+
+def _closing(steps: int):
+    """Template frames closing both eyes to 1.2 with the jaw opening: through the binding without
+    the blink repair, they fold the stylised eye corners."""
+    from difface_usd.assets.healing import HEALED_TARGETS, healed_head
+
+    head = healed_head()
+    blink = sum(head.blendshapes[n] for n in HEALED_TARGETS)
+    return np.stack([head.points + t * blink + 0.3 * t * head.blendshapes["jawOpen"] for t in np.linspace(0, 1.2, steps)])
+
+
+def test_the_fold_guard_unfolds_a_folding_take_smoothly_and_leaves_the_rest(stylised):
+    """Frames that fold (here: a blink carried without its repair) come out healthy; frames that
+    do not come near folding and fixed frames (keys) are untouched bit for bit; the change grows
+    from nothing and moves no faster than the animation itself; the same frames, the same bits."""
+    from difface_usd.characters.folds import FoldGuard
+
+    c, b = stylised
+    frames = b.transfer(_closing(13), repaired=False)
+    guard = FoldGuard.for_mesh(rest=c.points, triangles=c.faces, moving=b.weights > 0)
+    breaking = guard.health.breaking(frames).any(axis=1)
+    assert breaking[6:].all() and not breaking[:3].any()
+    out = guard.apply(frames, fixed=[12])
+    assert not guard.health.breaking(out.points[:12]).any() and out.unresolved == ()
+    np.testing.assert_array_equal(out.points[12], frames[12])                 # fixed
+    untouched = [f for f in range(12) if f not in out.frames]
+    assert untouched and untouched == list(range(len(untouched)))             # open eyes: as they were
+    np.testing.assert_array_equal(out.points[untouched], frames[untouched])
+    change = (out.points - frames).astype(np.float64)[:12]
+    step = np.linalg.norm(np.diff(change, axis=0), axis=-1).max(axis=1)
+    motion = np.linalg.norm(np.diff(frames[:12].astype(np.float64), axis=0), axis=-1).max(axis=1)
+    assert (step <= 1.5 * motion).all() and 0 < out.max_change < 0.3 * np.ptp(c.points, axis=0).max()
+    np.testing.assert_array_equal(guard.apply(frames, fixed=[12]).points, out.points)
+
+
+def test_the_fold_guard_leaves_a_take_that_keeps_clear_of_folding_alone(stylised):
+    from difface_usd.characters.folds import FoldGuard
+
+    c, b = stylised
+    frames = b.transfer(_closing(13))                                         # with the repair: healthy
+    out = FoldGuard.for_mesh(rest=c.points, triangles=c.faces, moving=b.weights > 0).apply(frames)
+    assert out.frames == () and out.max_change == 0.0
+    np.testing.assert_array_equal(out.points, frames)

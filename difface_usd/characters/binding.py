@@ -187,7 +187,9 @@ class Binding:
             live = np.flatnonzero((d != 0).any(axis=(1, 2))[corners].any(axis=0))   # the others do not turn
             frames = rest_frames[live]
             change = _orthonormal_frames(template[:, None] + d, corners[:, live]) - frames[:, None]   # [L, C, 3, 3]
-            turn = sum(change[..., k, None] * frames[:, None, None, :, k] for k in range(3))        # F'F^T - I
+            turn = change[..., 0, None] * frames[:, None, None, :, 0]                            # F'F^T - I
+            for k in (1, 2):
+                turn += change[..., k, None] * frames[:, None, None, :, k]
             turn = (average[:, live] @ turn.reshape(len(live), 9 * c)).reshape(nt, c, 3, 3)
             turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
             rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])

@@ -31,6 +31,7 @@ class TargetResult:
     pivot: np.ndarray | None = None       # [3]
     head_ops: list[str] | None = None     # the head's own op order
     skel: SkelResult | None = None        # blendshape weights (points is None for output "blendShapes")
+    fold_guard: dict | None = None        # what the fold guard changed on a bound mesh (characters.folds)
 
     @property
     def samples(self) -> int:

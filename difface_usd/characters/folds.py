@@ -1,0 +1,105 @@
+"""The fold guard: a bound character's triangles stay healthy on every frame of a shot.
+
+The blink repair (``characters.blinks``) anticipates the eyelids once, at bind time. Speech can
+still fold a triangle where the model moves outside what a pose-keyed repair can foresee: measured,
+a jaw triangle under the stylised head's chin in 2 of 40 unseen-voice clips, from the model's
+motion off the ARKit span (its ARKit projection carried onto the character does not fold). So at
+process time, after the transfer, the resampling onto the shot and the keyframe blending,
+``FoldGuard.apply`` finds the runs of frames where a triangle comes inside the solve's margin
+(oriented area under MIN_AREA of rest, or an edge past LIMIT) and, in a run that breaks the rule
+somewhere (a flip, an edge past 3x), adds to each frame, on a few rings of vertices around those
+triangles, the smallest smooth change that keeps them outside the margin (``health.SmoothChange``).
+Every other frame, and every keyframe and kept frame, is left bit for bit. The change is zero as a
+triangle enters the margin and grows with how far past it the frame would go, so it is continuous
+in time; the same frames give the same bits. Measuring every frame costs about 0.6 ms a frame
+for 17k moving triangles; a run's solve about 0.1 s a frame, for the few frames that need it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from difface_usd.characters.health import LIMIT, MIN_AREA, SmoothChange, TriangleHealth, grow_rings, vertex_adjacency
+
+RINGS = 3           # rings of vertices around the triangles in the margin that may move
+ROUNDS = 2          # patch grown and the frames solved again while a triangle still breaks the rule
+RULE = 3.0          # the rule's edge factor (and no flip)
+SETTINGS = {"rings": RINGS, "rounds": ROUNDS, "minArea": MIN_AREA, "limit": LIMIT}   # in the request hash
+
+
+@dataclass(frozen=True)
+class Guarded:
+    """What the guard did to one sample's frames."""
+
+    points: np.ndarray                # [N, V, 3] the frames, guarded (same dtype as given)
+    frames: tuple[int, ...]           # frames it changed
+    unresolved: tuple[int, ...]       # frames where a triangle still breaks the rule after it
+    max_change: float                 # largest point change, the mesh's units
+
+
+@dataclass(frozen=True, eq=False)
+class FoldGuard:
+    """The guard for one character mesh: ``rest`` [V, 3], the triangles with a moving corner."""
+
+    rest: np.ndarray
+    moving: np.ndarray               # [V] bool: vertices the binding moves (the others stay at rest)
+    triangles: np.ndarray            # [T, 3] triangles with a moving corner
+    adjacency: sp.csr_matrix
+    scale: float                     # squared median rest edge: the prior's unit
+
+    @classmethod
+    def for_mesh(cls, *, rest: np.ndarray, triangles: np.ndarray, moving: np.ndarray) -> "FoldGuard":
+        rest = np.asarray(rest, np.float64)
+        live = triangles[moving[triangles].any(axis=1)]
+        edge = np.linalg.norm(rest[live[:, 0]] - rest[live[:, 1]], axis=1) if len(live) else np.ones(1)
+        return cls(rest, moving, live, vertex_adjacency(triangles, len(rest)), float(np.median(edge)) ** 2)
+
+    @property
+    def health(self) -> TriangleHealth:
+        return TriangleHealth(self.rest, self.triangles)
+
+    def apply(self, frames: np.ndarray, *, fixed=()) -> Guarded:
+        """``frames`` [N, V, 3] with each run of frames inside the margin that breaks the rule
+        somewhere guarded; ``fixed``: frame ids left exactly as they are (keyframes, kept frames)."""
+        health = self.health
+        ratio, factor = health.measure(frames)
+        near = (ratio < MIN_AREA) | (factor > LIMIT)                       # [N, T]
+        near[list(fixed)] = False
+        todo = _runs_breaking(near.any(axis=1), ((ratio <= 0.0) | (factor > RULE)).any(axis=1) & near.any(axis=1))
+        out = frames.copy()
+        if len(todo) == 0:
+            return Guarded(out, (), (), 0.0)
+        # one patch for the whole shot: neighbouring frames change the same vertices
+        region = grow_rings(np.unique(self.triangles[near[todo].any(axis=0)]), self.adjacency, RINGS) & self.moving
+        pending = todo
+        for _ in range(ROUNDS):
+            patch = np.flatnonzero(region)
+            for f in pending:
+                out[f] = self._solve(np.asarray(frames[f], np.float64), patch).astype(out.dtype)
+            breaking = health.breaking(out[pending], limit=RULE)
+            pending = pending[breaking.any(axis=1)]
+            if len(pending) == 0:
+                break
+            region |= grow_rings(np.unique(self.triangles[breaking.any(axis=0)]), self.adjacency, RINGS) & self.moving
+        change = np.linalg.norm(out[todo].astype(np.float64) - frames[todo], axis=-1).max()
+        return Guarded(out, tuple(int(f) for f in todo), tuple(int(f) for f in pending), float(change))
+
+    def _solve(self, frame: np.ndarray, patch: np.ndarray) -> np.ndarray:
+        problem = SmoothChange(rest=self.rest, carried=frame[None], knot_weights=np.ones((1, len(patch), 1)),
+                               triangles=self.triangles, patch=patch, anchor=np.ones(len(patch)), scale=self.scale)
+        x = problem.solve(np.zeros((len(patch), 1, 3)))
+        out = frame.copy()
+        out[patch] += x[:, 0]
+        return out
+
+
+def _runs_breaking(near: np.ndarray, breaking: np.ndarray) -> np.ndarray:
+    """Frame ids of each run of consecutive ``near`` frames [N] that holds a ``breaking`` one: a
+    run that comes near the rule and leaves without breaking it is left alone, and a solved run
+    starts where its triangles enter the margin, so the change grows from nothing."""
+    edges = np.diff(np.concatenate([[0], near.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return np.concatenate([np.arange(a, b) for a, b in zip(starts, ends) if breaking[a:b].any()]
+                          + [np.zeros(0, np.int64)]).astype(np.int64)

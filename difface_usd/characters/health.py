@@ -1,0 +1,209 @@
+"""The triangle rule a bound character keeps, and the smallest smooth change that keeps it.
+
+The rule (issue #9): no triangle of the character flips or has an edge stretched or squashed past
+3x during speech. ``TriangleHealth`` measures it; ``SmoothChange`` solves, on a patch of vertices,
+the smallest smooth change of the points that keeps every triangle a margin inside it (oriented
+area over MIN_AREA of rest, edges within LIMIT): a penalty method, scipy's L-BFGS-B with analytic
+gradients (the stage side does not use torch). The blink repair (``characters.blinks``, once per
+character at bind time) and the fold guard (``characters.folds``, per frame at process time) both
+solve it.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import minimize
+
+from difface_usd.characters.vectors import cross
+
+LIMIT = 2.7                 # edge ratio the solve keeps within [1/LIMIT, LIMIT] (the rule is 3)
+MIN_AREA = 0.2              # oriented area / rest area the solve keeps above (the rule is 0)
+PENALTIES = (1e3, 1e4)
+MAX_ITERATIONS = 60
+ACTIVATIONS = 2             # solves per penalty weight while new terms come near the rule
+
+ACTIVE_AREA, ACTIVE_LIMIT = 0.4, 2.3      # a (pose, triangle or edge) term is evaluated once it comes this near the rule
+
+
+class SmoothChange:
+    """The smallest smooth change of one patch of a mesh that keeps its triangles healthy over
+    poses ``carried`` [S, V, 3]. Variables [P, J, 3]: each patch vertex's change at J levels, pose
+    s getting ``sum_j knot_weights[s, p, j] x[p, j]`` (the blink repair: J closure knots; one
+    frame: J = 1). The prior keeps the change smooth over the mesh and small (``anchor`` weights
+    vertices), the penalty keeps every oriented area over MIN_AREA of rest and every edge within
+    LIMIT. Only the (pose, triangle) and (pose, edge) terms near the rule are evaluated
+    (``activate``): most of the patch stays far from folding at most poses."""
+
+    def __init__(self, *, rest: np.ndarray, carried: np.ndarray, knot_weights: np.ndarray,
+                 triangles: np.ndarray, patch: np.ndarray, anchor: np.ndarray, scale: float):
+        inside = np.zeros(len(rest), bool)
+        inside[patch] = True
+        self.carried, self.patch = carried, patch                             # [S, Vc, 3] unrepaired
+        self.knot_weights = knot_weights                                      # [S, P, J]
+        self.faces = triangles[inside[triangles].any(axis=1)]
+        f = self.faces
+        self.edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+        at_rest = TriangleHealth(rest, f)
+        self.normal0, self.area0 = at_rest.normal0, at_rest.area0
+        self.length0 = np.linalg.norm(rest[self.edges[:, 0]] - rest[self.edges[:, 1]], axis=1)
+        self.index = np.full(len(rest), -1)
+        self.index[patch] = np.arange(len(patch))
+        ends = _selector(self.index[self.edges[:, 0]], len(patch)).T - _selector(self.index[self.edges[:, 1]], len(patch)).T
+        self.smooth = (sp.diags(1.0 / self.length0) @ ends).tocsr()
+        self.smooth_norm = float((1.0 / self.length0).sum())
+        self.anchor, self.n_rest, self.scale = anchor[:, None], len(rest), scale
+        self.tri_terms = self.edge_terms = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+
+    def positions(self, x: np.ndarray) -> np.ndarray:
+        """[S, Vc, 3] the poses with the change ``x`` added."""
+        out = self.carried.copy()
+        out[:, self.patch] += np.matmul(self.knot_weights.transpose(1, 0, 2), x).transpose(1, 0, 2)
+        return out
+
+    def activate(self, x: np.ndarray) -> bool:
+        """Add the terms that came near the rule at ``x``; True if any was added."""
+        p, f, e = self.positions(x), self.faces, self.edges
+        ratio = (cross(p[:, f[:, 1]] - p[:, f[:, 0]], p[:, f[:, 2]] - p[:, f[:, 0]]) * self.normal0).sum(-1) / self.area0
+        r = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) / self.length0
+        added = False
+        for name, near in (("tri_terms", ratio < ACTIVE_AREA), ("edge_terms", (r > ACTIVE_LIMIT) | (r < 1.0 / ACTIVE_LIMIT))):
+            old = np.zeros_like(near)
+            old[getattr(self, name)] = True
+            if (near & ~old).any():
+                setattr(self, name, np.nonzero(near | old))
+                added = True
+        self._corners = self._corner_maps()
+        return added
+
+    def _corner_maps(self) -> dict:
+        """Per corner of each active term: its pose, unrepaired point, knot weights, patch vertex map."""
+        (ts, tt), (es, ee) = self.tri_terms, self.edge_terms
+        out = {}
+        for name, (poses, verts) in {"a": (ts, self.faces[tt, 0]), "b": (ts, self.faces[tt, 1]), "c": (ts, self.faces[tt, 2]),
+                                     "i": (es, self.edges[ee, 0]), "j": (es, self.edges[ee, 1])}.items():
+            local = self.index[verts]
+            ok = local >= 0
+            weights = np.zeros((len(verts), self.knot_weights.shape[2]))
+            weights[ok] = self.knot_weights[poses[ok], local[ok]]
+            out[name] = (self.carried[poses, verts], weights, np.where(ok, local, 0), _selector(local, len(self.patch)))
+        return out
+
+    def prior(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """Smooth over the mesh (edge-length weighted), small (the lid margin held), smooth over knots."""
+        p, j, _ = x.shape
+        d = (self.smooth @ x.reshape(p, 3 * j)).reshape(-1, j, 3)
+        value = float((d * d).sum()) / self.smooth_norm
+        grad = 2.0 * (self.smooth.T @ d.reshape(-1, 3 * j)).reshape(p, j, 3) / self.smooth_norm
+        value += float((self.anchor[:, None] * x * x).sum()) / self.n_rest
+        grad += 2.0 * self.anchor[:, None] * x / self.n_rest
+        steps = np.diff(x, axis=1, prepend=0.0)
+        value += float((steps * steps).sum()) / self.n_rest
+        grad += 2.0 * steps / self.n_rest
+        grad[:, :-1] -= 2.0 * steps[:, 1:] / self.n_rest
+        return value / self.scale, grad / self.scale
+
+    def penalty(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        corners = self._corners
+        point = {k: base + np.einsum("nj,njc->nc", w, x[local]) for k, (base, w, local, _) in corners.items()}
+        tt, ee = self.tri_terms[1], self.edge_terms[1]
+        u, v = point["b"] - point["a"], point["c"] - point["a"]
+        n0, area0 = self.normal0[tt], self.area0[tt]
+        low = np.maximum(MIN_AREA - (cross(u, v) * n0).sum(-1) / area0, 0.0)
+        coef = (-2.0 * low / area0)[:, None]
+        db, dc = coef * cross(v, n0), coef * cross(n0, u)
+        d = point["i"] - point["j"]
+        length = np.sqrt((d * d).sum(-1))
+        r = length / self.length0[ee]
+        over, under = np.maximum(r - LIMIT, 0.0), np.maximum(1.0 / LIMIT - r, 0.0)
+        dr = ((2.0 * over - 18.0 * under) / (length * self.length0[ee]))[:, None] * d
+        value = float((low * low).sum() + (over * over).sum() + 9.0 * (under * under).sum())
+        grad = np.zeros_like(x)
+        for k, g in (("a", -db - dc), ("b", db), ("c", dc), ("i", dr), ("j", -dr)):
+            _, w, _, select = corners[k]
+            grad += (select @ (w[:, :, None] * g[:, None, :]).reshape(len(g), 3 * w.shape[1])).reshape(x.shape)
+        return value, grad
+
+    def solve(self, x: np.ndarray) -> np.ndarray:
+        shape = x.shape
+        self.activate(x)
+        for mu in PENALTIES:
+            def energy(flat):
+                z = flat.reshape(shape)
+                fit, g_fit = self.prior(z)
+                pen, g_pen = self.penalty(z)
+                return fit + mu * pen, (g_fit + mu * g_pen).ravel()
+            for _ in range(ACTIVATIONS):
+                x = minimize(energy, x.ravel(), jac=True, method="L-BFGS-B",
+                             options={"maxiter": MAX_ITERATIONS, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12}).x.reshape(shape)
+                if not self.activate(x):
+                    break
+        return x
+
+
+def _selector(ids: np.ndarray, n: int) -> sp.csr_matrix:
+    """[P, n_items] 0/1 map of patch vertices to items (an item whose vertex is outside: no entry)."""
+    ok = ids >= 0
+    return sp.csr_matrix((np.ones(int(ok.sum())), (ids[ok], np.flatnonzero(ok))), shape=(n, len(ids)))
+
+
+class TriangleHealth:
+    """The rule a character's triangles must keep at every frame: no flip (oriented area at or
+    below ``area`` of the rest area) and no edge outside [1/limit, limit] of its rest length."""
+
+    def __init__(self, rest: np.ndarray, triangles: np.ndarray):
+        corners = [rest[triangles[:, i]] for i in range(3)]
+        self.triangles = triangles
+        self.normal0 = cross(corners[1] - corners[0], corners[2] - corners[0])
+        self.area0 = np.einsum("ij,ij->i", self.normal0, self.normal0)
+        self.length0 = np.stack([np.linalg.norm(corners[(i + 1) % 3] - corners[i], axis=1) for i in range(3)], 1)
+
+    def measure(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(oriented area / rest area, the largest edge factor: stretch or squash, whichever is
+        worse), both [N, T], for ``frames`` [N, V, 3].
+
+        Component by component in the frames' own precision (float32 frames stay float32), with
+        ``take`` gathers and squared lengths: the fold guard measures every frame of every shot, and
+        this is 6x faster than a gather of [T, 3] rows (measured on a 17k-triangle character)."""
+        t = [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)]
+        dtype = np.result_type(np.asarray(frames[:0]).dtype, np.float32)
+        n0, area0 = self.normal0.T.astype(dtype), self.area0.astype(dtype)
+        inverse = (1.0 / self.length0 ** 2).T.astype(dtype)
+        ratio = np.empty((len(frames), len(self.triangles)), dtype)
+        factor = np.empty_like(ratio)
+        for n, frame in enumerate(frames):
+            q = np.asarray(frame, dtype).T                                    # [3, V]
+            a, b, c = (q.take(k, axis=1) for k in t)
+            u, v = b - a, c - a
+            ratio[n] = ((u[1] * v[2] - u[2] * v[1]) * n0[0] + (u[2] * v[0] - u[0] * v[2]) * n0[1]
+                        + (u[0] * v[1] - u[1] * v[0]) * n0[2]) / area0
+            w = c - b
+            changes = [(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) * inverse[k] for k, e in enumerate((u, w, v))]
+            longest = np.maximum(np.maximum(changes[0], changes[1]), changes[2])
+            shortest = np.minimum(np.minimum(changes[0], changes[1]), changes[2])
+            factor[n] = np.sqrt(np.maximum(longest, 1.0 / np.maximum(shortest, 1e-30)))
+        return ratio, factor
+
+    def breaking(self, frames: np.ndarray, *, area: float = 0.0, limit: float = 3.0) -> np.ndarray:
+        """[N, T] bool: which triangles break the rule at each of ``frames`` [N, V, 3]."""
+        ratio, factor = self.measure(frames)
+        return (ratio <= area) | (factor > limit)
+
+
+def breaking_triangles(rest: np.ndarray, frames: np.ndarray, triangles: np.ndarray, *,
+                       area: float = 0.0, limit: float = 3.0) -> np.ndarray:
+    """Ids of ``triangles`` that break the rule (``TriangleHealth``) at some frame of ``frames``."""
+    return np.flatnonzero(TriangleHealth(rest, triangles).breaking(frames, area=area, limit=limit).any(axis=0))
+
+
+def grow_rings(seed: np.ndarray, adjacency: sp.csr_matrix, rings: int) -> np.ndarray:
+    reached = np.zeros(adjacency.shape[0], bool)
+    reached[seed] = True
+    for _ in range(rings):
+        reached |= np.asarray(adjacency @ reached.astype(np.float64)).ravel() > 0
+    return reached
+
+
+def vertex_adjacency(triangles: np.ndarray, n: int) -> sp.csr_matrix:
+    """[n, n] vertices sharing an edge of ``triangles``."""
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    return sp.csr_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n))
