@@ -123,10 +123,13 @@ class SmoothChange:
             grad += (select @ (w[:, :, None] * g[:, None, :]).reshape(len(g), 3 * w.shape[1])).reshape(x.shape)
         return value, grad
 
-    def solve(self, x: np.ndarray) -> np.ndarray:
+    def solve(self, x: np.ndarray, *, penalties: tuple[float, ...] = PENALTIES,
+              iterations: int = MAX_ITERATIONS) -> np.ndarray:
+        """The change from the start ``x``, the penalty weight raised through ``penalties``, at most
+        ``iterations`` L-BFGS-B iterations a solve."""
         shape = x.shape
         self.activate(x)
-        for mu in PENALTIES:
+        for mu in penalties:
             def energy(flat):
                 z = flat.reshape(shape)
                 fit, g_fit = self.prior(z)
@@ -134,7 +137,7 @@ class SmoothChange:
                 return fit + mu * pen, (g_fit + mu * g_pen).ravel()
             for _ in range(ACTIVATIONS):
                 x = minimize(energy, x.ravel(), jac=True, method="L-BFGS-B",
-                             options={"maxiter": MAX_ITERATIONS, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12}).x.reshape(shape)
+                             options={"maxiter": iterations, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12}).x.reshape(shape)
                 if not self.activate(x):
                     break
         return x
