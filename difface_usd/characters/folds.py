@@ -16,6 +16,7 @@ for 17k moving triangles; a run's solve about 0.1 s a frame, for the few frames 
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,7 +60,7 @@ class FoldGuard:
         edge = np.linalg.norm(rest[live[:, 0]] - rest[live[:, 1]], axis=1) if len(live) else np.ones(1)
         return cls(rest, moving, live, vertex_adjacency(triangles, len(rest)), float(np.median(edge)) ** 2)
 
-    @property
+    @functools.cached_property
     def health(self) -> TriangleHealth:
         return TriangleHealth(self.rest, self.triangles)
 
