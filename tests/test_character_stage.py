@@ -60,6 +60,7 @@ def test_bind_overlay_holds_a_binding_that_reads_back(bound):
     binding = read_binding(prim)
     assert binding.vertex_count == summary["vertexCount"] == 1740
     assert summary["residualsMm"]["faceMedian"] < 0.5 and summary["regions"]["lip_upper_mid"] == 3
+    assert summary["tornPoints"] == 0                   # nothing bound across a fold of the template
     rest = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get())
     np.testing.assert_array_equal(binding.transfer(binding.template_points), rest)
     assert read_binding(Usd.Stage.Open(str(asset)).GetPrimAtPath(MESH)) is None      # the asset has none

@@ -288,3 +288,22 @@ def test_the_fold_guard_leaves_a_take_that_keeps_clear_of_folding_alone(stylised
     out = FoldGuard.for_mesh(rest=c.points, triangles=c.faces, moving=b.weights > 0).apply(frames)
     assert out.frames == () and out.max_change == 0.0
     np.testing.assert_array_equal(out.points, frames)
+
+
+def test_torn_points_find_points_bound_across_the_template(stylised):
+    """A point bound to a template triangle far from its neighbours' (here: a lip point moved
+    onto a cheek triangle) moves apart from them at the mouth poses: it is reported, with its
+    neighbours; the stylised head's own binding has none."""
+    from dataclasses import replace
+
+    from difface_usd.characters.binding import torn_points
+
+    c, b = stylised
+    assert len(torn_points(b, c.faces)) == 0
+    lip = int(b.regions["lip_lower_mid"][0])
+    cheek = int(np.flatnonzero(~np.isin(np.arange(len(c.points)), b.regions["lips"]) & (b.weights > 0))[0])
+    triangles = b.triangles.copy()
+    triangles[lip] = b.triangles[cheek]
+    torn = torn_points(replace(b, triangles=triangles), c.faces)
+    assert lip in torn and set(torn) <= set(np.unique(c.faces[(c.faces == lip).any(axis=1)]))
+    assert len(torn_points(b, c.faces, limit=0.0)) > 0.5 * (b.weights > 0).sum()      # every moving edge

@@ -20,7 +20,7 @@ def command(asset, prim, landmarks, out, as_json):
     Writes an overlay layer that sublayers ASSET and applies DiffaceBindingAPI to the mesh;
     reference it in your shots instead of ASSET (or sublayer it), then `difface process` as usual.
     """
-    from difface_usd.stage.binding import bind_prim, read_landmarks
+    from difface_usd.stage.binding import bind_prim, read_landmarks, torn_points_of
 
     started = time.perf_counter()
     if not as_json:
@@ -31,6 +31,7 @@ def command(asset, prim, landmarks, out, as_json):
               "regions": {k: len(v) for k, v in binding.regions.items()},
               "moving": int((binding.weights > 0).sum()),
               "blinkRepairVertices": len(binding.blink_repair.vertices) if binding.blink_repair else 0,
+              "tornPoints": len(torn_points_of(asset, prim, binding)),
               "seconds": round(time.perf_counter() - started, 3)}
     if as_json:
         click.echo(json.dumps(report, indent=2, sort_keys=True))
@@ -43,4 +44,8 @@ def command(asset, prim, landmarks, out, as_json):
     if report["blinkRepairVertices"]:
         click.echo(f"  blink repair: {report['blinkRepairVertices']} points around the eyes keep their triangles "
                    f"from folding as the lids close")
+    if report["tornPoints"]:
+        click.echo(f"  warning: {report['tornPoints']} points are bound across a fold of the template (the mesh is "
+                   "finer there): their triangles fold as the mouth moves, and `difface process` unfolds them "
+                   "frame by frame, which costs time (docs/characters.md, Limits)")
     click.echo(f"  reference {path.name} in shots instead of the asset, then `difface process SHOT`")

@@ -379,6 +379,36 @@ def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
     return replace(binding, blink_repair=repair)
 
 
+TORN = 3.0                  # bound motion across an edge past this many times its length: torn
+TORN_POSES = ({"jawOpen": 1.0}, {"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0}, {"mouthPucker": 1.0},
+              {"mouthFunnel": 1.0})
+
+
+def torn_points(binding: Binding, triangles: np.ndarray, *, limit: float = TORN) -> np.ndarray:
+    """Ids of the character points on an edge whose ends, carried by the template points below
+    them, move apart by more than TORN times the edge's length at the shipped head's jaw and mouth
+    poses: points bound across a fold of the template (a mesh finer than the template, smoothing
+    over it). Their triangles fold as the mouth moves, and the fold guard (``characters.folds``)
+    unfolds them frame by frame at process time. Empty for a binding to another template."""
+    from difface_usd.assets import ARKIT_INDEX, default_head
+
+    head = default_head()
+    if not np.array_equal(np.asarray(head.points, np.float64), binding.template_points):
+        return np.zeros(0, np.int64)
+    weights = np.zeros((len(TORN_POSES), len(head.blendshapes)), np.float32)
+    for row, pose in zip(weights, TORN_POSES):
+        for name, value in pose.items():
+            row[ARKIT_INDEX[name]] = value
+    motion = np.stack([head.pose(w).astype(np.float64) - binding.template_points for w in weights], axis=1)
+    below = (binding._corners @ motion.reshape(len(motion), -1)).reshape(binding.vertex_count, len(weights), 3)
+    edges = np.unique(np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]),
+                              axis=1), axis=0)
+    edges = edges[(binding.weights[edges] > 0).all(axis=1)]
+    length = np.linalg.norm(binding.rest[edges[:, 0]] - binding.rest[edges[:, 1]], axis=1) * binding.similarity.scale
+    apart = np.linalg.norm(below[edges[:, 0]] - below[edges[:, 1]], axis=-1).max(axis=1)
+    return np.unique(edges[apart > limit * np.maximum(length, 1e-12)])
+
+
 def _skin_part(template: Template, surface: trimesh.Trimesh) -> np.ndarray:
     """The character's connected part that the aligned template skin lies on (its own skin)."""
     from scipy.spatial import cKDTree

@@ -215,6 +215,15 @@ def read_landmarks(path: str | os.PathLike) -> dict[str, int]:
     return data
 
 
+def torn_points_of(asset: str | os.PathLike, prim_path: str, binding: Binding) -> np.ndarray:
+    """``characters.binding.torn_points`` of the mesh ``prim_path`` of ``asset`` (for ``difface bind``'s report)."""
+    from difface_usd.characters.binding import torn_points
+    from difface_usd.stage.stage_io import open_stage
+
+    stage = open_stage(asset)          # held: a prim of a stage that is gone is invalid
+    return torn_points(binding, character_mesh(stage.GetPrimAtPath(prim_path)).triangles)
+
+
 def bind_prim(asset: str | os.PathLike, prim_path: str, *, landmarks: dict[str, int] | None = None,
               out: str | os.PathLike | None = None) -> tuple[Binding, Path]:
     """Bind the mesh ``prim_path`` of ``asset`` and write the overlay (default ASSET.binding.usda)."""
