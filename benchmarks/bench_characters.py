@@ -20,6 +20,7 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 TCPS = 30.0
+REPEATS = 5                 # transfer + fold guard timings: the median of this many
 
 
 def composed_points(shot: Path, prim: str) -> np.ndarray:
@@ -121,11 +123,15 @@ def compare(shots: dict, phonemes, args) -> dict:
                  "offFaceMaxMm": off_face_mm(b.rest, frames, r["face"], s["mm"]),
                  **triangle_health(b.rest, frames, s["triangles"], b.weights > 0)}
         synth = np.broadcast_to(head.points, (len(ref), *head.points.shape)) + (ref - head.points)
-        started = time.perf_counter()
-        carried = b.transfer(synth)                                            # blink repair included
-        middle = time.perf_counter()
-        guard(b, s["triangles"]).apply(carried)
-        entry["transferSeconds"], entry["guardSeconds"] = round(middle - started, 3), round(time.perf_counter() - middle, 3)
+        runs = []
+        for _ in range(REPEATS):           # the median of a few: one run moves by tens of percent on this machine
+            fresh = replace(b)                                                 # the operator built again, as in process
+            started = time.perf_counter()
+            carried = fresh.transfer(synth)                                    # blink repair included
+            middle = time.perf_counter()
+            guard(fresh, s["triangles"]).apply(carried)
+            runs.append((middle - started, time.perf_counter() - middle))
+        entry["transferSeconds"], entry["guardSeconds"] = (round(float(np.median(r)), 3) for r in zip(*runs))
         spent = entry["transferSeconds"] + entry["guardSeconds"]
         entry["transferOverhead"] = round(spent / (s["seconds"] - spent), 4)  # both, against the rest of process
         if kind == "remeshed":
