@@ -80,10 +80,15 @@ class FoldGuard:
         pending = todo
         for _ in range(ROUNDS):
             patch, x, previous = np.flatnonzero(region), None, None
+            local = TriangleHealth(self.rest, self.triangles[np.isin(self.triangles, patch).any(axis=1)])
             for f in pending:
-                # a run's next frame starts from the frame before's change, at the final penalty
-                x = self._solve(np.asarray(frames[f], np.float64), patch, x if previous == f - 1 else None)
-                out[f], previous = (frames[f] + x).astype(out.dtype), f
+                frame = np.asarray(frames[f], np.float64)
+                # a run's next frame starts from the frame before's change, at the final penalty; where
+                # that leaves it breaking the rule (the frame moved too far), it is solved from scratch
+                x = self._solve(frame, patch, x if previous == f - 1 else None)
+                if previous == f - 1 and local.breaking((frame + x)[None], limit=RULE).any():
+                    x = self._solve(frame, patch, None)
+                out[f], previous = (frame + x).astype(out.dtype), f
             breaking = health.breaking(out[pending], limit=RULE)
             pending = pending[breaking.any(axis=1)]
             if len(pending) == 0:
