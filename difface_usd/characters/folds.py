@@ -22,15 +22,17 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from difface_usd.characters.health import LIMIT, MIN_AREA, PENALTIES, SmoothChange, TriangleHealth, grow_rings, vertex_adjacency
+from difface_usd.characters.health import LIMIT, MIN_AREA, SmoothChange, TriangleHealth, grow_rings, vertex_adjacency
 
 RINGS = 3           # rings of vertices around the triangles in the margin that may move
 ROUNDS = 2          # patch grown and the frames solved again while a triangle still breaks the rule
 WARM_ITERATIONS = 20    # a run's later frames start from the frame before's change: a few iterations do
                         # (measured on a folding blink: 2.6 -> 1.5 s for 19 frames, every frame unfolded)
+PENALTIES = (1e2, 1e3, 1e4, 1e5)   # raised further than the blink repair's: a frame can come deeply folded
+                                   # (110k head, DDPM-500 demo take: area to -12x; 1e3, 1e4 left 2 frames folded)
 RULE = 3.0          # the rule's edge factor (and no flip)
 SETTINGS = {"rings": RINGS, "rounds": ROUNDS, "minArea": MIN_AREA, "limit": LIMIT,   # in the request hash
-            "warmIterations": WARM_ITERATIONS}
+            "warmIterations": WARM_ITERATIONS, "penalties": list(PENALTIES)}
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,7 @@ class FoldGuard:
         problem = SmoothChange(rest=self.rest, carried=frame[None], knot_weights=np.ones((1, len(patch), 1)),
                                triangles=self.triangles, patch=patch, anchor=np.ones(len(patch)), scale=self.scale)
         if start is None:
-            x = problem.solve(np.zeros((len(patch), 1, 3)))
+            x = problem.solve(np.zeros((len(patch), 1, 3)), penalties=PENALTIES)
         else:
             x = problem.solve(start[patch][:, None], penalties=PENALTIES[-1:], iterations=WARM_ITERATIONS)
         change = np.zeros_like(frame)
