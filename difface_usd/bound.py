@@ -99,7 +99,8 @@ def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None
     fixed = set(part.keys) if part is not None else set()
     if part is not None and part.current is not None:
         fixed |= set(np.flatnonzero(~part.regenerate).tolist())
-    runs = [guard.apply(sample, fixed=sorted(fixed)) for sample in result]
+    ease = max(1.0, KEY_BLEND_SECONDS * shot.tcps)       # as the keys are eased in (blend_keys)
+    runs = [guard.apply(sample, fixed=sorted(fixed), ease=ease) for sample in result]
     times = shot.times
     record = {"frames": [float(times[f]) for f in sorted({f for r in runs for f in r.frames})],
               "unresolved": [float(times[f]) for f in sorted({f for r in runs for f in r.unresolved})],

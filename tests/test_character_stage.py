@@ -286,10 +286,11 @@ def _fold_one_vertex(points: np.ndarray, triangles: np.ndarray, vertex: int) -> 
     return out
 
 
-def test_a_folding_keyframe_is_met_exactly_and_the_guard_unfolds_the_frames_eased_into_it(bound, tmp_path):
-    """A key that flips a triangle is the artist's: it is met bit for bit. The frames the key's
-    change is eased into would fold too; the fold guard unfolds them, and says so in the result's
-    provenance (with the binding's digest)."""
+def test_a_folding_keyframe_is_met_exactly_and_the_guard_eases_out_toward_it(bound, tmp_path):
+    """A key that flips a triangle is the artist's: it is met bit for bit. The frames its change is
+    eased into would fold too; the fold guard unfolds them, its change eased out toward the key
+    (no pop), so the key's next neighbours follow it, and the result's provenance says which
+    frames it changed and which still fold (with the binding's digest)."""
     from difface_usd.characters.health import TriangleHealth
     from difface_usd.polygons import fan_triangles
 
@@ -312,9 +313,12 @@ def test_a_folding_keyframe_is_met_exactly_and_the_guard_unfolds_the_frames_ease
     times, edited = _points(shot)
     np.testing.assert_array_equal(edited[10], key)                          # the key, exactly
     breaking = health.breaking(edited).any(axis=1)
-    assert breaking[10] and breaking.sum() == 1                             # ... and only the key folds
+    ease = 0.2 * 24.0                                                       # bound.KEY_BLEND_SECONDS at 24 tcps
+    assert breaking[10] and not breaking[np.abs(np.arange(len(times)) - 10) >= ease / 2].any()
+    step = np.linalg.norm(np.diff(edited[5:18].astype(np.float64), axis=0), axis=-1).max()
+    assert step < 0.006                                                     # eased, no pop
     record = dict(Sdf.Layer.FindOrOpen(summary.output).customLayerData["difface"]["targets"][GEO]["binding"])
     assert record["digest"] == binding.digest()
-    guarded = list(record["foldGuard"]["frames"])
+    guarded, left = list(record["foldGuard"]["frames"]), list(record["foldGuard"]["unresolved"])
     assert guarded and 11.0 not in guarded and all(6 <= t <= 16 for t in guarded)
-    assert list(record["foldGuard"]["unresolved"]) == [] and record["foldGuard"]["maxChange"] > 0
+    assert set(left) == set(times[breaking & (times != 11.0)]) and record["foldGuard"]["maxChange"] > 0

@@ -66,9 +66,11 @@ class FoldGuard:
     def health(self) -> TriangleHealth:
         return TriangleHealth(self.rest, self.triangles)
 
-    def apply(self, frames: np.ndarray, *, fixed=()) -> Guarded:
+    def apply(self, frames: np.ndarray, *, fixed=(), ease: float = 0.0) -> Guarded:
         """``frames`` [N, V, 3] with each run of frames inside the margin that breaks the rule
-        somewhere guarded; ``fixed``: frame ids left exactly as they are (keyframes, kept frames)."""
+        somewhere guarded; ``fixed``: frame ids left exactly as they are (keyframes, kept frames),
+        the change eased out toward them over ``ease`` frames (raised cosine): a key that folds
+        is met without a pop, its neighbours following it."""
         health = self.health
         ratio, factor = health.measure(frames)
         near = (ratio < MIN_AREA) | (factor > LIMIT)                       # [N, T]
@@ -96,6 +98,10 @@ class FoldGuard:
             if len(pending) == 0:
                 break
             region |= grow_rings(np.unique(self.triangles[breaking.any(axis=0)]), self.adjacency, RINGS) & self.moving
+        if fixed and ease > 0:
+            weight = _eased(len(frames), sorted(fixed), ease)[todo]
+            out[todo] = (frames[todo] + weight[:, None, None] * (out[todo].astype(np.float64) - frames[todo])).astype(out.dtype)
+            pending = todo[health.breaking(out[todo], limit=RULE).any(axis=1)]
         change = np.linalg.norm(out[todo].astype(np.float64) - frames[todo], axis=-1).max()
         return Guarded(out, tuple(int(f) for f in todo), tuple(int(f) for f in pending), float(change))
 
@@ -120,3 +126,9 @@ def _runs_breaking(near: np.ndarray, breaking: np.ndarray) -> np.ndarray:
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     return np.concatenate([np.arange(a, b) for a, b in zip(starts, ends) if breaking[a:b].any()]
                           + [np.zeros(0, np.int64)]).astype(np.int64)
+
+
+def _eased(n: int, fixed: list[int], ease: float) -> np.ndarray:
+    """[n] 0 at each fixed frame rising to 1 ``ease`` frames from the nearest (raised cosine)."""
+    distance = np.abs(np.arange(n)[:, None] - np.asarray(fixed)[None]).min(axis=1)
+    return 0.5 * (1 - np.cos(np.pi * np.minimum(distance, ease) / ease))
