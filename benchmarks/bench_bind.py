@@ -2,13 +2,17 @@
 two resolutions), plus the per-frame cost of the transfer and of the fold guard on a real take (the
 bundled demo line at DDIM-10: a moving face, since the transfer skips what rests).
 
-    .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k]
+    .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k] [--process]
+
+``--process`` also runs `difface process` on the demo line for each size (DDPM-500, 30 tcps) and
+prints its time and what the fold guard did.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -20,9 +24,34 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 SIZES = {"10k": (0.4, 1), "100k": (0.6, 3)}
 
 
+def process_demo(character, folder: Path) -> dict:
+    """``difface process`` of the demo line (model defaults, 30 tcps, 6 s) on ``character``, bound
+    through USD as `difface bind` does: its time and what the fold guard did (the result's provenance)."""
+    import difface_usd
+    from pxr import Sdf
+
+    from difface_usd.pipeline import process_stage
+    from difface_usd.stage.binding import bind_prim
+    from difface_usd.stage.character_asset import MESH, write_character_asset
+    from difface_usd.stage.shot import write_shot
+
+    audio = Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
+    _, layer = bind_prim(write_character_asset(folder / "asset.usda", character), MESH)
+    shot = write_shot(folder / "shot.usda", layer, audio=str(audio), tcps=30.0, duration=6.0)
+    started = time.perf_counter()
+    summary = process_stage(shot, attach=True, force=True, seed=0)
+    seconds = time.perf_counter() - started
+    record = Sdf.Layer.FindOrOpen(summary.output).customLayerData["difface"]["targets"]
+    guard = dict(next(iter(record.values()))["binding"]["foldGuard"])
+    return {"processSeconds": round(seconds, 2), "guardedFrames": len(guard["frames"]),
+            "unresolvedFrames": len(guard["unresolved"]), "maxGuardChange": round(float(guard["maxChange"]), 5)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sizes", default="10k,100k")
+    parser.add_argument("--process", action="store_true",
+                        help="also `difface process` the demo line on each (binds once more, through USD)")
     args = parser.parse_args()
     from difface_usd.characters import CharacterMesh, bind, make
     from difface_usd.characters.folds import FoldGuard
@@ -50,6 +79,9 @@ def main() -> None:
                         "transferMsPerFrame": round((middle - started) * ms, 2),
                         "foldGuardMsPerFrame": round((time.perf_counter() - middle) * ms, 2),
                         "faceMedianMm": binding.residuals_mm["faceMedian"]}
+        if args.process:
+            with tempfile.TemporaryDirectory() as tmp:
+                report[size].update(process_demo(character, Path(tmp)))
     print(json.dumps(report, indent=2))
 
 
