@@ -24,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from difface_usd.assets import ARKIT_INDEX, default_head  # noqa: E402
 from difface_usd.assets.healing import HEALED_PATH, HEALED_TARGETS, write_healed  # noqa: E402
+from difface_usd.characters.health import unique_edges  # noqa: E402
 
 BLINK_WEIGHTS = (0.25, 0.5, 0.75, 1.0, 1.15)        # the closing path, model overshoot included
 CONTEXT_WEIGHTS = (0.5, 0.75, 1.0)
@@ -61,7 +62,7 @@ def heal(head, name: str, limit: float, min_area: float = MIN_AREA) -> np.ndarra
     free = np.flatnonzero(size > 1e-7)
     faces = _triangles(head)
     faces = faces[np.isin(faces, free).any(axis=1)]
-    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    edges = unique_edges(faces)
     rest = torch.tensor(head.points, dtype=dt)
     b = torch.tensor(target, dtype=dt)
     f = torch.tensor(faces)

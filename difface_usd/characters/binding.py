@@ -22,6 +22,7 @@ from difface_usd.assets.healing import healed_blinks
 from difface_usd.characters.alignment import Similarity, auto_align, landmark_align, refine
 from difface_usd.characters.blinks import BlinkRepair, solve_blink_repair
 from difface_usd.characters.fit import fit_template
+from difface_usd.characters.health import unique_edges
 from difface_usd.characters.mesh import CharacterMesh
 from difface_usd.characters.regions import component_labels, derive_regions, main_component_mask
 from difface_usd.characters.template import Template, default_template
@@ -386,23 +387,19 @@ TORN_POSES = ({"jawOpen": 1.0}, {"mouthSmileLeft": 1.0, "mouthSmileRight": 1.0},
 
 def torn_points(binding: Binding, triangles: np.ndarray, *, limit: float = TORN) -> np.ndarray:
     """Ids of the character points on an edge whose ends, carried by the template points below
-    them, move apart by more than TORN times the edge's length at the shipped head's jaw and mouth
+    them, move apart by more than ``limit`` times the edge's length at the shipped head's jaw and mouth
     poses: points bound across a fold of the template (a mesh finer than the template, smoothing
     over it). Their triangles fold as the mouth moves, and the fold guard (``characters.folds``)
     unfolds them frame by frame at process time. Empty for a binding to another template."""
-    from difface_usd.assets import ARKIT_INDEX, default_head
+    from difface_usd.assets import default_head
 
-    head = default_head()
-    if not np.array_equal(np.asarray(head.points, np.float64), binding.template_points):
+    if binding.template_hash != default_template().hash:
         return np.zeros(0, np.int64)
-    weights = np.zeros((len(TORN_POSES), len(head.blendshapes)), np.float32)
-    for row, pose in zip(weights, TORN_POSES):
-        for name, value in pose.items():
-            row[ARKIT_INDEX[name]] = value
-    motion = np.stack([head.pose(w).astype(np.float64) - binding.template_points for w in weights], axis=1)
-    below = (binding._corners @ motion.reshape(len(motion), -1)).reshape(binding.vertex_count, len(weights), 3)
-    edges = np.unique(np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]),
-                              axis=1), axis=0)
+    shapes = default_head().blendshapes
+    motion = np.stack([sum(value * shapes[name].astype(np.float64) for name, value in pose.items())
+                       for pose in TORN_POSES], axis=1)                                   # [Vt, P, 3]
+    below = (binding._corners @ motion.reshape(len(motion), -1)).reshape(binding.vertex_count, len(TORN_POSES), 3)
+    edges = unique_edges(triangles)
     edges = edges[(binding.weights[edges] > 0).all(axis=1)]
     length = np.linalg.norm(binding.rest[edges[:, 0]] - binding.rest[edges[:, 1]], axis=1) * binding.similarity.scale
     apart = np.linalg.norm(below[edges[:, 0]] - below[edges[:, 1]], axis=-1).max(axis=1)

@@ -42,7 +42,7 @@ class SmoothChange:
         self.knot_weights = knot_weights                                      # [S, P, J]
         self.faces = triangles[inside[triangles].any(axis=1)]
         f = self.faces
-        self.edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+        self.edges = unique_edges(f)
         at_rest = TriangleHealth(rest, f)
         self.normal0, self.area0 = at_rest.normal0, at_rest.area0
         self.length0 = np.linalg.norm(rest[self.edges[:, 0]] - rest[self.edges[:, 1]], axis=1)
@@ -210,3 +210,9 @@ def vertex_adjacency(triangles: np.ndarray, n: int) -> sp.csr_matrix:
     """[n, n] vertices sharing an edge of ``triangles``."""
     edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
     return sp.csr_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n))
+
+
+def unique_edges(triangles: np.ndarray) -> np.ndarray:
+    """[E, 2] the edges of ``triangles``, each once, lower id first."""
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    return np.unique(np.sort(edges, axis=1), axis=0)
