@@ -102,7 +102,7 @@ def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None
     ease = max(1.0, KEY_BLEND_SECONDS * shot.tcps)       # as the keys are eased in (blend_keys)
     runs = [guard.apply(sample, fixed=sorted(fixed), ease=ease) for sample in result]
     times = shot.times
-    record = {"frames": [float(times[f]) for f in sorted({f for r in runs for f in r.frames})],
-              "unresolved": [float(times[f]) for f in sorted({f for r in runs for f in r.unresolved})],
+    record = {"frames": times[sorted({f for r in runs for f in r.frames})],           # float arrays: double[]
+              "unresolved": times[sorted({f for r in runs for f in r.unresolved})],   # in the layer, empty too
               "maxChange": float(np.float32(max(r.max_change for r in runs)))}
     return np.stack([r.points for r in runs]), record

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 from click.testing import CliRunner
-from pxr import Sdf, Usd, UsdGeom
+from pxr import Sdf, Usd, UsdGeom, Vt
 
 from difface_cli.main import cli
 from difface_usd.errors import BindingError, StageError, TopologyError
@@ -86,6 +86,8 @@ def test_process_animates_the_bound_character_in_its_own_points(bound, tmp_path)
     head = stage.GetPrimAtPath("/Shot/Head")
     pivot = np.asarray(head.GetAttribute("xformOp:translate:diffacePivot").Get())
     np.testing.assert_allclose(pivot, binding.pivot, atol=1e-6)            # derived: the asset authors none
+    guard = Sdf.Layer.FindOrOpen(summary.output).customLayerData["difface"]["targets"][GEO]["binding"]["foldGuard"]
+    assert all(isinstance(guard[k], Vt.DoubleArray) for k in ("frames", "unresolved"))   # time codes, even when empty
     assert not process_stage(shot, attach=True, **FAST).written           # a rerun is a no-op
 
 

@@ -98,7 +98,10 @@ def check_finite_result(result: TargetResult) -> None:
 
 
 def layer_data(value):
-    """``value`` as customLayerData can store it: no None, typed arrays for lists."""
+    """``value`` as customLayerData can store it: no None, typed arrays for lists, double[] for a
+    float numpy array (empty too: an empty list would be written as string[])."""
+    if isinstance(value, np.ndarray) and value.dtype.kind == "f":
+        return Vt.DoubleArray(value.astype(np.float64).tolist())
     if isinstance(value, dict):
         return {str(k): layer_data(v) for k, v in value.items() if v is not None}
     if isinstance(value, (list, tuple)):
