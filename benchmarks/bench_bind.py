@@ -72,7 +72,7 @@ def main() -> None:
         started = time.perf_counter()
         carried = binding.transfer(frames)
         middle = time.perf_counter()
-        FoldGuard.for_mesh(rest=binding.rest, triangles=mesh.triangles, moving=binding.weights > 0).apply(carried)
+        FoldGuard.for_binding(binding, mesh.triangles).apply(carried)
         ms = 1000 / len(frames)
         report[size] = {"vertices": mesh.n_vertices, "triangles": len(mesh.triangles),
                         "bindSeconds": round(seconds, 2),

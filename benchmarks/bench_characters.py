@@ -95,14 +95,9 @@ def make_shots(folder: Path, audio: Path) -> dict:
     return shots
 
 
-def guard(binding, triangles):
-    from difface_usd.characters.folds import FoldGuard
-
-    return FoldGuard.for_mesh(rest=binding.rest, triangles=triangles, moving=binding.weights > 0)
-
-
 def compare(shots: dict, phonemes, args) -> dict:
     from difface_usd.assets import default_head
+    from difface_usd.characters.folds import FoldGuard
     from difface_usd.metrics import bilabial_closure_rate, lip_aperture, open_vowel_rate
 
     head = default_head()
@@ -129,7 +124,7 @@ def compare(shots: dict, phonemes, args) -> dict:
             started = time.perf_counter()
             carried = fresh.transfer(synth)                                    # blink repair included
             middle = time.perf_counter()
-            guard(fresh, s["triangles"]).apply(carried)
+            FoldGuard.for_binding(fresh, s["triangles"]).apply(carried)
             runs.append((middle - started, time.perf_counter() - middle))
         entry["transferSeconds"], entry["guardSeconds"] = (round(float(np.median(r)), 3) for r in zip(*runs))
         spent = entry["transferSeconds"] + entry["guardSeconds"]
@@ -150,6 +145,7 @@ def compare(shots: dict, phonemes, args) -> dict:
 def corpus_rates(shots: dict, args) -> dict:
     """Closure and open-vowel rates over ``args.clips`` corpus clips: default head vs characters."""
     from difface_usd.assets import default_head
+    from difface_usd.characters.folds import FoldGuard
     from difface_usd.datasets import open_dataset
     from difface_usd.engine.api import load_models, synthesize
     from difface_usd.metrics import bilabial_closure_rate, open_vowel_rate
@@ -163,7 +159,7 @@ def corpus_rates(shots: dict, args) -> dict:
     rates = {kind: {"closure": [], "openVowels": []} for kind in lips}
     worst = {kind: {"flipped": 0, "maxStretch": 0.0, "maxSquash": 0.0, "unguardedFlipped": 0, "guardedFrames": 0}
              for kind in ("remeshed", "stylised")}
-    guards = {kind: guard(shots[kind]["binding"], shots[kind]["triangles"]) for kind in worst}
+    guards = {kind: FoldGuard.for_binding(shots[kind]["binding"], shots[kind]["triangles"]) for kind in worst}
     for i in range(min(args.clips, len(dataset))):
         clip = dataset[i]
         phonemes = clip.meta["phonemes"]

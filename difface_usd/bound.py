@@ -94,8 +94,7 @@ def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None
     face, part = plan.target.face, plan.face
     if plan.binding is None or face is None:
         return result, None
-    guard = FoldGuard.for_mesh(rest=plan.binding.rest, triangles=fan_triangles(face.face_counts, face.face_indices),
-                               moving=plan.binding.weights > 0)
+    guard = FoldGuard.for_binding(plan.binding, fan_triangles(face.face_counts, face.face_indices))
     fixed = set(part.keys) if part is not None else set()
     if part is not None and part.current is not None:
         fixed |= set(np.flatnonzero(~part.regenerate).tolist())

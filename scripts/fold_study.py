@@ -73,7 +73,7 @@ def main() -> None:
     mesh = CharacterMesh.from_polygons(character.name, character.points, np.full(len(character.faces), 3),
                                        character.faces.ravel())
     binding = bind(mesh)
-    guard = FoldGuard.for_mesh(rest=binding.rest, triangles=mesh.triangles, moving=binding.weights > 0)
+    guard = FoldGuard.for_binding(binding, mesh.triangles)
     quick = binding.transfer(synthesize(line, sampler="ddim", steps=10).face[0])
     ratio, factor = guard.health.measure(quick)
     breaking = (ratio <= 0) | (factor > 3)

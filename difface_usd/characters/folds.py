@@ -62,6 +62,12 @@ class FoldGuard:
         edge = np.linalg.norm(rest[live[:, 0]] - rest[live[:, 1]], axis=1) if len(live) else np.ones(1)
         return cls(rest, moving, live, vertex_adjacency(triangles, len(rest)), float(np.median(edge)) ** 2)
 
+    @classmethod
+    def for_binding(cls, binding, triangles: np.ndarray) -> "FoldGuard":
+        """The guard of a bound mesh (``characters.Binding``) with these ``triangles``: its rest,
+        the points its binding moves."""
+        return cls.for_mesh(rest=binding.rest, triangles=triangles, moving=binding.weights > 0)
+
     @functools.cached_property
     def health(self) -> TriangleHealth:
         return TriangleHealth(self.rest, self.triangles)
