@@ -112,8 +112,10 @@ def _part_fingerprint(part: PartPlan | None) -> dict | None:
     return {"keys": keys, "arrays": _sha(*arrays)}
 
 
-def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
-    """Hash of everything that determines the result layer; equal hashes mean an unchanged rerun."""
+def request_hash(plans: list[Plan], model_hashes: dict[str, str], model_configs: dict[str, str]) -> str:
+    """Hash of everything that determines the result layer; equal hashes mean an unchanged rerun.
+    ``model_configs``: per model, the digest of its checkpoints' sampling config (a new audio
+    window or default in a model's JSON reruns its shots, as new weights do)."""
     items = []
     for plan in plans:
         t = plan.target
@@ -121,7 +123,7 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str]) -> str:
         items.append({
             "driver": t.driver, "prims": t.prims,
             "settings": [s.seed, s.samples, s.steps, s.sampler, s.guidance, s.conditioning, s.style],
-            "model": model_hashes[s.model or ""],
+            "model": model_hashes[s.model or ""], "modelConfig": model_configs[s.model or ""],
             "shot": [t.shot.start, t.shot.n_frames, t.shot.tcps],
             "audio": [t.audio.sha256, t.audio.start, t.audio.media_offset, len(t.audio.samples)] if t.audio else None,
             "face": _sha(t.face.rest, t.face.face_counts, t.face.face_indices) if t.face else None,
@@ -261,6 +263,12 @@ def load_checked_models(plans: list[Plan]) -> tuple[dict, dict[str, str]]:
     return loaded, hashes
 
 
+def model_config_digests(loaded: dict) -> dict[str, str]:
+    """Per model of ``load_checked_models``, the digest of its parts' ``sampling_config``."""
+    return {k: hashlib.sha256(json.dumps([m.sampling_config for m in (v.face, v.head) if m is not None],
+                                         sort_keys=True).encode()).hexdigest() for k, v in loaded.items()}
+
+
 def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict) -> dict:
     """customLayerData["difface"] of a result: the first target's settings, every target's engine record.
 
@@ -346,7 +354,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
 
     clock = time.perf_counter()
     loaded, model_hashes = load_checked_models(plans)
-    request = request_hash(plans, model_hashes)
+    request = request_hash(plans, model_hashes, model_config_digests(loaded))
     timings["load"] = time.perf_counter() - clock
 
     will_attach = attach or attach_to is not None

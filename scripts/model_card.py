@@ -233,6 +233,7 @@ def main(argv=None) -> int:
     models = load_models(args.model)
     scales = [float(s) for s in args.scales.split(",")]
     result = {"model": {p: {"path": str(models.get(p).path), "sha256": models.get(p).sha256,
+                            **models.get(p).sampling_config,
                             "training": models.get(p).config.get("training", {})} for p in ("face", "head")},
               "command": "python scripts/model_card.py " + " ".join(argv if argv is not None else sys.argv[1:])}
     only = set(args.only.split(","))
@@ -240,7 +241,10 @@ def main(argv=None) -> int:
         ap.error(f"unknown sections {sorted(only - set(SECTIONS))}; choose from {', '.join(SECTIONS)}")
     result.update(measure(models, args, only, scales))
     result["commands"] = {k: result["command"] for k in only}           # which run measured each section
-    result["section_models"] = {k: {p: models.get(p).sha256 for p in ("face", "head")} for k in only}
+    # the weights and the audio window (checkpoint JSON) that measured each section
+    result["section_models"] = {k: {p: models.get(p).sha256 for p in ("face", "head")}
+                                   | {"audio_windows": {p: models.get(p).sampling_config["audio_encoder"]["config"]
+                                                        for p in ("face", "head")}} for k in only}
     out = Path(args.out)
     json_path = out.with_name(out.name + ".json")
     if args.update and json_path.is_file():   # read at the end: runs of other sections may have written it

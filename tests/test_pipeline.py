@@ -87,6 +87,29 @@ def test_rerun_is_noop_and_force_rewrites(tmp_path, tiny_model):
     assert changed.written and changed.request_hash != first.request_hash
 
 
+def test_a_new_default_in_the_models_json_reruns_the_shot(tmp_path, tiny_model):
+    """The weights' hash alone would call the shot unchanged: the checkpoint JSON's sampling
+    defaults and audio encoder settings (the shipped Whisper window) are in the request hash too."""
+    import json
+    import shutil
+
+    from difface_usd.engine.api import load_models
+
+    model = tmp_path / "model"
+    shutil.copytree(tiny_model, model)
+    shot = tiny_shot(tmp_path / "shot")
+    first = _process(shot, model)
+    assert not _process(shot, model).written
+    face = model / "face.json"
+    config = json.loads(face.read_text())
+    config["defaults"]["guidance"] = 0.25
+    face.write_text(json.dumps(config))
+    changed = _process(shot, model)
+    assert changed.written and changed.request_hash != first.request_hash
+    shipped = load_models().face.sampling_config
+    assert shipped["audio_encoder"]["config"]["window_s"] == 8.0 and shipped["defaults"]["guidance"] == 0.8
+
+
 def test_three_samples_give_three_differing_variants(tmp_path, tiny_model):
     shot = tiny_shot(tmp_path)
     summary = _process(shot, tiny_model, samples=3, attach=True)

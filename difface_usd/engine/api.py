@@ -1,7 +1,9 @@
 """``synthesize()``: the one entry point the rest of the product calls (see docs/architecture.md)."""
 from __future__ import annotations
 
+import functools
 import os
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -18,7 +20,7 @@ from .diffusion import SCHEDULERS, NoiseSchedule, make_scheduler
 from .models import Denoiser
 from .long_lines import sample_in_windows, windows_for
 from .sampling import Clip, SamplingPlan, sample_many
-from .threads import threads_for_sampling
+from .threads import run_loops
 
 DEFAULT_MODEL_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 PARTS = ("face", "head")
@@ -74,6 +76,12 @@ class LoadedModel:
     @property
     def fps(self) -> float:
         return float(self.config["fps"])
+
+    @property
+    def sampling_config(self) -> dict:
+        """What of the checkpoint's JSON decides its results besides the weights: the audio
+        encoder's settings and the sampling defaults (part of every request hash)."""
+        return {"audio_encoder": self.config.get("audio_encoder"), "defaults": self.config.get("defaults")}
 
     @property
     def encoder_spec(self) -> tuple[str, dict]:
@@ -245,39 +253,76 @@ def synthesize_many(lines: list[Line], *, model=None,
     features: dict[tuple, torch.Tensor] = {}
     for plan, job in jobs:
         plan.features(job.lm, features)
-    with threads_for_sampling():
-        _denoise(jobs, features, progress)
+    _denoise(jobs, features, progress)
     return [p.synthesis() for p in plans]
 
 
 def _denoise(jobs: list, features: dict, progress: Callable[[int, int], None] | None) -> None:
-    """Every job's denoising loops: long lines alone in windows, the rest batched."""
+    """Every job's denoising loops: long lines alone in windows, the rest batched. Loops do not
+    depend on each other (a line's face and head, a batch's buckets), so they run side by side
+    where the caller's threads allow (``threads.run_loops``), the costliest first."""
     windowed = [(p, job, w) for p, job in jobs if (w := windows_for(job.lm.config, p.n_frames))]   # long lines
     alone = {id(job) for _, job, _ in windowed}
     groups: dict[tuple, list] = {}
     for plan, job in jobs:
         if id(job) not in alone:
             groups.setdefault(job.batch_key(plan.line.samples), []).append((plan, job))
-    loops = [bucket for members in groups.values() for bucket in _buckets(members)]
-    total = sum(members[0][1].steps for members in loops) + sum(job.steps for _, job, _ in windowed)
-    done = 0
-    for plan, job, windows in windowed:
-        report = None if progress is None else (lambda i, n, d=done: progress(d + i, total))
-        feats = plan.features(job.lm, features)
-        clip = job.clip(feats, plan.n_frames, plan.line.samples, _part_seed(plan.line.seed, job.lm.part))
-        x = sample_in_windows(job.lm.model, feats, windows, clip=clip,
-                              plan=job.sampling_plan(plan.line.samples), progress=report)
-        plan.results[job.lm.part] = job.finish(x)
-        done += job.steps
-    for members in loops:
-        lead = members[0][1]
-        clips = [job.clip(plan.features(job.lm, features), plan.n_frames, plan.line.samples,
-                          _part_seed(plan.line.seed, job.lm.part)) for plan, job in members]
-        report = None if progress is None else (lambda i, n, d=done: progress(d + i, total))
-        xs = sample_many(lead.lm.model, clips, lead.sampling_plan(members[0][0].line.samples), progress=report)
-        for (plan, job), x in zip(members, xs):
+    loops = [_Loop.windowed(plan, job, windows, features) for plan, job, windows in windowed]
+    loops += [_Loop.batched(bucket, features) for members in groups.values() for bucket in _buckets(members)]
+    loops.sort(key=lambda loop: -loop.cost)
+    counter = _StepCounter(progress, [loop.steps for loop in loops])
+    run_loops([functools.partial(loop.run, counter.reporter(k)) for k, loop in enumerate(loops)])
+
+
+@dataclass(frozen=True)
+class _Loop:
+    """One denoising loop of ``_denoise``: ``run(report)`` samples its members and stores their results."""
+
+    steps: int
+    cost: float            # steps x frames of the rows it samples: which loop to start first
+    run: Callable[[Callable[[int, int], None] | None], None]
+
+    @classmethod
+    def windowed(cls, plan, job, windows, features: dict) -> "_Loop":
+        def run(report):
+            feats = plan.features(job.lm, features)
+            clip = job.clip(feats, plan.n_frames, plan.line.samples, _part_seed(plan.line.seed, job.lm.part))
+            x = sample_in_windows(job.lm.model, feats, windows, clip=clip,
+                                  plan=job.sampling_plan(plan.line.samples), progress=report)
             plan.results[job.lm.part] = job.finish(x)
-        done += lead.steps
+        return cls(job.steps, job.steps * plan.line.samples * plan.n_frames, run)
+
+    @classmethod
+    def batched(cls, members: list, features: dict) -> "_Loop":
+        lead_plan, lead = members[0]
+
+        def run(report):
+            clips = [job.clip(plan.features(job.lm, features), plan.n_frames, plan.line.samples,
+                              _part_seed(plan.line.seed, job.lm.part)) for plan, job in members]
+            xs = sample_many(lead.lm.model, clips, lead.sampling_plan(lead_plan.line.samples), progress=report)
+            for (plan, job), x in zip(members, xs):
+                plan.results[job.lm.part] = job.finish(x)
+        rows = sum(plan.line.samples for plan, _ in members)
+        return cls(lead.steps, lead.steps * rows * max(plan.n_frames for plan, _ in members), run)
+
+
+class _StepCounter:
+    """``progress(done, total)`` over loops that may run side by side: each loop reports its own
+    steps, the sum goes out under a lock (one call at a time, never backwards)."""
+
+    def __init__(self, progress: Callable[[int, int], None] | None, steps: list[int]):
+        self.progress, self.done, self.total = progress, [0] * len(steps), sum(steps)
+        self.lock = threading.Lock()
+
+    def reporter(self, k: int) -> Callable[[int, int], None] | None:
+        if self.progress is None:
+            return None
+
+        def report(i: int, n: int) -> None:
+            with self.lock:
+                self.done[k] = i
+                self.progress(sum(self.done), self.total)
+        return report
 
 
 # A loop's fixed cost per step, in frames of one sampled row: what one more loop costs next to
