@@ -208,6 +208,13 @@ def measure(models, args, only: set[str], scales: list[float]) -> dict:
     return result
 
 
+def _shown(path: Path) -> str:
+    """A model path as the card shows it: relative to the current folder when inside it (the
+    checked-in JSON names no machine's folders)."""
+    path = Path(path).resolve()
+    return str(path.relative_to(Path.cwd())) if path.is_relative_to(Path.cwd()) else str(path)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="corpus folder (difface corpus build)")
@@ -232,7 +239,7 @@ def main(argv=None) -> int:
 
     models = load_models(args.model)
     scales = [float(s) for s in args.scales.split(",")]
-    result = {"model": {p: {"path": str(models.get(p).path), "sha256": models.get(p).sha256,
+    result = {"model": {p: {"path": _shown(models.get(p).path), "sha256": models.get(p).sha256,
                             **models.get(p).sampling_config,
                             "training": models.get(p).config.get("training", {})} for p in ("face", "head")},
               "command": "python scripts/model_card.py " + " ".join(argv if argv is not None else sys.argv[1:])}
