@@ -1,13 +1,14 @@
 """End-to-end speed as users see it: ``synthesize()``, ``difface batch`` vs ``difface process``, Dask.
 
-    .venv/bin/python benchmarks/bench_e2e.py [--only lines,batch,dask] [--rounds 3] [--threads 2]
+    .venv/bin/python benchmarks/bench_e2e.py [--only lines,batch,dask] [--rounds 3] [--repeats 5] [--threads 2]
         [--lengths 2,4,10,60] [--batch-lines 20] [--dask-shots 8] [--against /work/main]
         [--official DIR [--official-steps 500] [--official-frames cover|script]]
 
 * ``lines``: seconds of compute per second of audio of ``synthesize()`` with warm models (loaded
   once, as a batch worker holds them; the audio-feature cache is cleared before every call, so
   Whisper runs each time), shipped models, DDPM-500 at s = 0.5 and DDIM-50, speech input. Each
-  round is a fresh process; rounds interleave every setting (and, with ``--against DIR``, this
+  round is a fresh process timing each setting as the median of ``--repeats`` calls (other speech
+  each); rounds interleave every setting (and, with ``--against DIR``, this
   checkout with another, e.g. the code before a change); medians are printed.
 * ``--official DIR`` (with ``lines``): also the official 3DiFACE release from a checkout of it
   (github bala1144/3DiFACE; imported from DIR at run time, never vendored), random weights, its own
@@ -67,8 +68,10 @@ SETTINGS = [("ddpm", 500), ("ddim", 50)]
 MODEL_ENV = "DIFFACE_BENCH_MODEL"   # --model, handed to the round processes
 
 
-def time_lines(lengths: list[float], rnd: int, model: str | None = None) -> dict[str, float]:
-    """One round: s compute per s audio of ``synthesize()`` for every length and setting."""
+def time_lines(lengths: list[float], rnd: int, model: str | None = None, repeats: int = 1) -> dict[str, float]:
+    """One round: s compute per s audio of ``synthesize()`` for every length and setting, the
+    median of ``repeats`` calls (each on other speech, the feature cache cleared): a call of a
+    fraction of a second catches the machine's moment, an official call of minutes averages it."""
     from difface_usd.engine.api import load_models, synthesize
     from difface_usd.engine.audio import clear_memory_cache
 
@@ -77,19 +80,23 @@ def time_lines(lengths: list[float], rnd: int, model: str | None = None) -> dict
     out = {}
     for sec in lengths:
         for sampler, steps in SETTINGS:
-            audio = speech(sec, offset=rnd)
-            clear_memory_cache()
-            t0 = time.perf_counter()
-            synthesize(audio, model=models, sampler=sampler, steps=steps, guidance=0.5, seed=rnd)
-            out[f"{sec:g}/{sampler}/{steps}"] = (time.perf_counter() - t0) / sec
+            calls = []
+            for k in range(repeats):
+                audio = speech(sec, offset=rnd * repeats + k)
+                clear_memory_cache()
+                t0 = time.perf_counter()
+                synthesize(audio, model=models, sampler=sampler, steps=steps, guidance=0.5, seed=rnd * repeats + k)
+                calls.append((time.perf_counter() - t0) / sec)
+            out[f"{sec:g}/{sampler}/{steps}"] = statistics.median(calls)
     return out
 
 
-def _child_round(root: str, lengths: list[float], rnd: int, threads: int) -> dict[str, float]:
+def _child_round(root: str, lengths: list[float], rnd: int, threads: int, repeats: int) -> dict[str, float]:
     """A round in a fresh process importing ``root``'s difface (its own venv when it has one)."""
     python = Path(root) / ".venv" / "bin" / "python"
     cmd = [str(python if python.is_file() else sys.executable), __file__, "--child-root", root, "--threads",
-           str(threads), "--lengths", ",".join(f"{x:g}" for x in lengths), "--child-round", str(rnd)]
+           str(threads), "--lengths", ",".join(f"{x:g}" for x in lengths), "--child-round", str(rnd),
+           "--repeats", str(repeats)]
     if os.environ.get(MODEL_ENV):
         cmd += ["--model", os.environ[MODEL_ENV]]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=root)
@@ -110,7 +117,7 @@ def _official_round(rnd: int, *, lengths: list[float], threads: int, official: d
 
 
 def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | None, *,
-                official: dict | None = None) -> None:
+                official: dict | None = None, repeats: int = 1) -> None:
     """Rounds interleave every length and setting (and, with ``against``, the two checkouts; with
     ``official``, the official release, going first in odd rounds)."""
     roots = [str(ROOT)] + ([against] if against else [])
@@ -122,10 +129,10 @@ def bench_lines(lengths: list[float], rounds: int, threads: int, against: str | 
             if who == "official":
                 runs.append(_official_round(rnd, lengths=lengths, threads=threads, official=official))
                 continue
-            for key, value in _child_round(who, lengths, rnd, threads).items():
+            for key, value in _child_round(who, lengths, rnd, threads, repeats).items():
                 times[who].setdefault(key, []).append(value)
     print(f"synthesize(), warm {os.environ.get(MODEL_ENV) or 'shipped'} models, s = 0.5, speech, median of {rounds} interleaved rounds "
-          "(s compute per s audio; Whisper + face + head):")
+          f"of the median of {repeats} calls (s compute per s audio; Whisper + face + head):")
     head = " ".join(f"{f'{s.upper()}-{n}':>12}" for s, n in SETTINGS)
     print(f"{'audio':>7} {head}" + (f"   | {against}: {head}   | speed-up" if against else ""))
     for sec in lengths:
@@ -284,6 +291,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="lines,batch,dask")
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5, help="lines: calls per setting in a round (their median)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--lengths", help="seconds, comma-separated (default 2,4,10,60; 2,4 with --official)")
     ap.add_argument("--batch-lines", type=int, default=20)
@@ -305,7 +313,8 @@ def main() -> None:
 
     torch.set_num_threads(args.threads)
     if args.child_root:
-        print(json.dumps(time_lines([float(x) for x in args.lengths.split(",")], args.child_round, args.model)))
+        print(json.dumps(time_lines([float(x) for x in args.lengths.split(",")], args.child_round, args.model,
+                                    args.repeats)))
         return
     only = set(args.only.split(","))
     official = None
@@ -320,7 +329,7 @@ def main() -> None:
           f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at start")
     if "lines" in only:
         bench_lines([float(x) for x in args.lengths.split(",")], args.rounds, args.threads, args.against,
-                    official=official)
+                    official=official, repeats=args.repeats)
     if "batch" in only:
         bench_batch(args.batch_lines, args.threads)
     if "dask" in only:
