@@ -16,6 +16,7 @@ from difface_usd.characters.folds import FoldGuard
 from difface_usd.characters.template import template_hash
 from difface_usd.errors import TopologyError
 from difface_usd.polygons import fan_triangles
+from difface_usd.stage.constraints import pasted_frames
 
 KEY_BLEND_SECONDS = 0.2     # how far a keyframe's transfer residual is spread on either side
 
@@ -69,6 +70,11 @@ def from_engine(plan, face: np.ndarray) -> np.ndarray:
     return face if plan.binding is None else plan.binding.transfer(face)
 
 
+def _key_radius(tcps: float) -> float:
+    """Frames a face keyframe's residual reaches (at least one)."""
+    return max(1.0, KEY_BLEND_SECONDS * tcps)
+
+
 def blend_keys(result: np.ndarray, plan, tcps: float) -> np.ndarray:
     """``result [S, N, V, 3]`` with each keyframe's residual spread over its neighbours (raised
     cosine, exact at the key); the exact paste of keys and kept frames follows in ``paste``."""
@@ -76,7 +82,7 @@ def blend_keys(result: np.ndarray, plan, tcps: float) -> np.ndarray:
     if plan.binding is None or part is None or not part.keys:
         return result
     out = result.astype(np.float64)
-    radius = max(1.0, KEY_BLEND_SECONDS * tcps)
+    radius = _key_radius(tcps)
     frames = np.arange(result.shape[1])
     for frame, value in sorted(part.keys.items()):
         weight = np.where(np.abs(frames - frame) < radius,
@@ -95,11 +101,9 @@ def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None
     if plan.binding is None or face is None:
         return result, None
     guard = FoldGuard.for_binding(plan.binding, fan_triangles(face.face_counts, face.face_indices))
-    fixed = set(part.keys) if part is not None else set()
-    if part is not None and part.current is not None:
-        fixed |= set(np.flatnonzero(~part.regenerate).tolist())
-    ease = max(1.0, KEY_BLEND_SECONDS * shot.tcps)       # as the keys are eased in (blend_keys)
-    runs = [guard.apply(sample, fixed=sorted(fixed), ease=ease) for sample in result]
+    fixed = pasted_frames(part)
+    ease = _key_radius(shot.tcps)                        # as the keys are eased in (blend_keys)
+    runs = [guard.apply(sample, fixed=fixed, ease=ease) for sample in result]
     times = shot.times
     record = {"frames": times[sorted({f for r in runs for f in r.frames})],           # float arrays: double[]
               "unresolved": times[sorted({f for r in runs for f in r.unresolved})],   # in the layer, empty too

@@ -54,6 +54,17 @@ def paste(result: np.ndarray, plan: PartPlan | None) -> np.ndarray:
     return out
 
 
+def pasted_frames(plan: PartPlan | None) -> list[int]:
+    """The frame ids ``paste`` restores exactly, sorted: the keys, and the kept frames where the
+    plan has current values (what later steps must leave alone, e.g. the fold guard)."""
+    if plan is None:
+        return []
+    fixed = set(plan.keys)
+    if plan.current is not None:
+        fixed |= set(np.flatnonzero(~plan.regenerate).tolist())
+    return sorted(fixed)
+
+
 def face_on_stage(face: np.ndarray, fps: float, shot: ShotTiming) -> np.ndarray:
     """Engine face output ``[S, F, V, 3]`` resampled onto the shot's frames."""
     return np.stack([resample_frames(s, fps, shot.tcps, shot.n_frames) for s in face]).astype(np.float32)
