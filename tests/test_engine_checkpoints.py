@@ -117,6 +117,12 @@ def test_a_version_1_checkpoint_loads_through_the_upgrade_hook(tmp_path):
     (lambda c: c["defaults"].update(guidance=float("nan")), "defaults.guidance"),
     (lambda c: c.update(part="head"), "part 'head' but a face architecture"),
     (lambda c: c.update(fps=0), "fps must be"),
+    (lambda c: c.update(audio_encoder={"name": "whisper-tiny.en", "config": {"window_s": float("nan"), "hop_s": 6.0}}),
+     "need 0 < hop_s"),
+    (lambda c: c.update(audio_encoder={"name": "whisper-tiny.en", "config": {"window_s": 8.0, "hop_s": 9.0}}),
+     "need 0 < hop_s"),
+    (lambda c: c.update(audio_encoder={"name": "whisper-tiny.en", "config": {"window_s": "eight"}}), "audio_encoder"),
+    (lambda c: c.update(audio_encoder={"name": "telepathy"}), "unknown audio encoder"),
 ])
 def test_unsupported_settings_are_refused_naming_the_file(tmp_path, change, message):
     save_model(tmp_path / "face", random_face_model(), _full_config(), {"template": torch.zeros(20, 3)})

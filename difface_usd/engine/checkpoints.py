@@ -189,7 +189,20 @@ def check_config(config: dict, path: Path) -> dict:
         except (TypeError, ValueError) as exc:
             raise ModelError(f"{path}: diffusion {exc}") from None
         _check_defaults(config.get("defaults", {}), n_steps, path)
+    if "audio_encoder" in config:
+        _check_audio_encoder(config["audio_encoder"], path)
     return config
+
+
+def _check_audio_encoder(encoder, path: Path) -> None:
+    """Build the encoder the config names from its settings (cheap: weights load on first use),
+    so a window, hop or name no encoder accepts is refused with the checkpoint, not mid-call."""
+    from .audio import get_encoder
+
+    try:
+        get_encoder(encoder["name"], **encoder.get("config", {}))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise ModelError(f"{path}: audio_encoder {encoder!r} is refused: {_one_line(exc)}") from None
 
 
 def _check_defaults(defaults: dict, n_steps: int, path: Path) -> None:
