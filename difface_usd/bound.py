@@ -23,7 +23,8 @@ KEY_BLEND_SECONDS = 0.2     # how far a keyframe's transfer residual is spread o
 
 def attach_bindings(stage, plans) -> None:
     """Read each face target's binding into ``plan.binding``; give a bound character's head the
-    binding's derived pivot (in the head prim's space) unless the head authors ``difface:pivot``."""
+    binding's derived pivot (in the head prim's space) unless the head authors ``difface:pivot``,
+    and the turn from the model's axes into the head prim's (``plan.head_axes``)."""
     from pxr import Usd, UsdGeom
 
     from difface_usd.stage import names
@@ -39,10 +40,38 @@ def attach_bindings(stage, plans) -> None:
         if plan.binding is None or head is None:
             continue
         head_prim = stage.GetPrimAtPath(head.path)
+        relative, _ = cache.ComputeRelativeTransform(stage.GetPrimAtPath(face.path), head_prim)
         if not head_prim.GetAttribute(names.PIVOT).HasAuthoredValue():
-            relative, _ = cache.ComputeRelativeTransform(stage.GetPrimAtPath(face.path), head_prim)
             pivot = relative.Transform(tuple(float(v) for v in plan.binding.pivot))
             head.pivot = np.asarray(pivot, dtype=np.float32)
+        plan.head_axes = head_axes(np.asarray(relative, np.float64)[:3, :3], plan.binding.similarity.rotation)
+
+
+def head_axes(mesh_to_head: np.ndarray, character_to_template: np.ndarray) -> np.ndarray:
+    """[3, 3] the turn from the model's axes (x nod, y turn, z tilt; Y up, +Z forward) into a bound
+    character's head prim: a Z-up character's turn is about its own Z. ``mesh_to_head``: the linear
+    part of the mesh-to-head transform, USD row vectors (``p @ M``), scale and shear removed here;
+    ``character_to_template``: the binding's rotation (column vectors). Orthogonal; det -1 for a
+    mirrored head."""
+    u, _, vt = np.linalg.svd(np.asarray(mesh_to_head, np.float64).T)       # nearest orthogonal
+    return (u @ vt) @ np.asarray(character_to_template, np.float64).T
+
+
+def head_to_stage(plan, head: np.ndarray) -> np.ndarray:
+    """Engine head output ``[..., 3]`` axis-angle in the model's axes -> the head prim's axes.
+    A rotation vector turns with the axes (times det for a mirror: it is a pseudovector)."""
+    axes = plan.head_axes
+    if axes is None:
+        return head
+    return (np.linalg.det(axes) * (np.asarray(head, np.float64) @ axes.T)).astype(np.asarray(head).dtype)
+
+
+def head_to_engine(plan, values: np.ndarray) -> np.ndarray:
+    """Known head values ``[F, 3]`` axis-angle in the head prim's axes -> the model's."""
+    axes = plan.head_axes
+    if axes is None:
+        return values
+    return (np.linalg.det(axes) * (np.asarray(values, np.float64) @ axes)).astype(np.asarray(values).dtype)
 
 
 def check_bound(plan, face_model) -> None:

@@ -43,6 +43,7 @@ class Plan:
     head: PartPlan | None = None
     skel: SkelPlan | None = None          # blendshape output (difface:output), None = points only
     binding: object | None = None     # difface_usd.characters.Binding of a bound character mesh
+    head_axes: np.ndarray | None = None   # [3, 3] model axes -> a bound character's head prim (bound.head_axes)
 
 
 @dataclass
@@ -134,6 +135,8 @@ def request_hash(plans: list[Plan], model_hashes: dict[str, str], model_configs:
         })
         if plan.binding is not None:       # only then: unbound requests keep their earlier hashes
             items[-1]["foldGuard"] = folds.SETTINGS
+            if plan.head_axes is not None:
+                items[-1]["headAxes"] = np.round(plan.head_axes, 9).tolist()
         if plan.skel is not None:          # only then: points-only requests keep their earlier hashes
             items[-1]["skel"] = plan.skel.fingerprint()
     from difface_usd.assets.healing import healed_blinks_digest
@@ -173,7 +176,8 @@ def _engine_edits(plan: Plan, fps: float, n_model: int):
         values, edits.face_mask = face_known(plan.face, t.shot, fps, n_model, t.face.rest)
         edits.face_values = bound.to_engine(plan, values)
     if plan.head is not None:
-        edits.head_values, edits.head_mask = head_known(plan.head, t.shot, fps, n_model)
+        values, edits.head_mask = head_known(plan.head, t.shot, fps, n_model)
+        edits.head_values = bound.head_to_engine(plan, values)
     return edits
 
 
@@ -204,7 +208,8 @@ def synthesize_target(plan: Plan, models, progress=None, synthesizer=None) -> tu
         result.points = paste(on_stage, plan.face)
     if t.head is not None:
         result.head_path, result.pivot, result.head_ops = t.head.path, t.head.pivot, t.head.own_ops
-        result.orient = paste(head_on_stage(synthesis.head, synthesis.fps, t.shot), plan.head)
+        head = bound.head_to_stage(plan, synthesis.head)      # a bound character turns about its own axes
+        result.orient = paste(head_on_stage(head, synthesis.fps, t.shot), plan.head)
     if plan.skel is not None:
         result.skel = plan.skel.result(result.points, str(result.host), plan.face)
         if plan.skel.replaces_points:

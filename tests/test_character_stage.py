@@ -324,3 +324,44 @@ def test_a_folding_keyframe_is_met_exactly_and_the_guard_eases_out_toward_it(bou
     guarded, left = list(record["foldGuard"]["frames"]), list(record["foldGuard"]["unresolved"])
     assert guarded and 11.0 not in guarded and all(6 <= t <= 16 for t in guarded)
     assert set(left) == set(times[breaking & (times != 11.0)]) and record["foldGuard"]["maxChange"] > 0
+
+
+def _head_turns(shot: Path) -> np.ndarray:
+    """[N, 3] the head's difface rotation per stage frame, axis-angle in the head prim's axes."""
+    from difface_usd.stage import names
+    from difface_usd.stage.rotation import quat_to_axis_angle
+    stage = Usd.Stage.Open(str(shot))
+    attr = stage.GetPrimAtPath("/Shot/Head").GetAttribute(names.ORIENT_OP)
+    quats = [attr.Get(t) for t in attr.GetTimeSamples()]
+    return quat_to_axis_angle(np.array([[q.GetReal(), *q.GetImaginary()] for q in quats]))
+
+
+def test_a_bound_character_turns_its_head_about_its_own_axes(bound, tmp_path):
+    """A character whose mesh lies Z-up in its head prim (here: the bound mesh turned 90 degrees
+    about X inside the head) nods, turns and tilts about its own axes: the model's turn about Y is
+    a turn about the head's Z there, not a tilt."""
+    folder, _, overlay, _ = bound
+    plain = _shot(tmp_path, overlay, name="plain.usda")
+    process_stage(plain, attach=True, seed=3, **FAST)
+    upright = _shot(tmp_path, overlay, name="zup.usda")
+    stage = Usd.Stage.Open(str(upright))
+    UsdGeom.Xformable(stage.GetPrimAtPath(GEO)).AddRotateXOp().Set(90.0)          # its up is the head's +Z
+    stage.GetRootLayer().Save()
+    process_stage(upright, attach=True, seed=3, **FAST)
+    turn = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])     # the mesh's axes in the head's (columns)
+    expected = _head_turns(plain) @ turn.T
+    got = _head_turns(upright)
+    assert np.abs(expected).max() > 1e-3                          # the head moves
+    np.testing.assert_allclose(got, expected, atol=2e-6)
+
+
+def test_head_axes_round_trip_and_a_mirror_keeps_rotations_proper():
+    from types import SimpleNamespace
+
+    from difface_usd.bound import head_axes, head_to_engine, head_to_stage
+
+    plan = SimpleNamespace(head_axes=head_axes(np.diag([-2.0, 2.0, 2.0]), np.eye(3)))   # a scaled, mirrored head
+    rotvec = np.array([[0.1, -0.2, 0.05]])
+    on_stage = head_to_stage(plan, rotvec)
+    np.testing.assert_allclose(on_stage, [[0.1, 0.2, -0.05]])            # R' = M R M^T for M = diag(-1, 1, 1)
+    np.testing.assert_allclose(head_to_engine(plan, on_stage), rotvec)
