@@ -22,7 +22,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("demo", "Synthesize, process and render the bundled clip."),
     "env": ("env", "Print the environment a DCC or farm launcher needs."),
     "train": ("train", "Train a face or head model."),
-    "personalize": ("personalize", "Fine-tune the face model on an actor's takes (USD)."),
+    "personalize": ("personalize", "Fine-tune the face and head models on an actor's takes (USD)."),
     "eval": ("evaluate", "Compute metrics for a model on a dataset split."),
     "corpus": ("corpus", "Build the synthetic speech-to-motion corpus."),
     "asset": ("asset", "Build the default head asset from anny's CC0 data."),

@@ -17,6 +17,7 @@ from difface_usd.characters.template import template_hash
 from difface_usd.errors import TopologyError
 from difface_usd.polygons import fan_triangles
 from difface_usd.stage.constraints import pasted_frames
+from difface_usd.stage.rotation import in_axes, nearest_rotation
 
 KEY_BLEND_SECONDS = 0.2     # how far a keyframe's transfer residual is spread on either side
 
@@ -50,28 +51,23 @@ def attach_bindings(stage, plans) -> None:
 def head_axes(mesh_to_head: np.ndarray, character_to_template: np.ndarray) -> np.ndarray:
     """[3, 3] the turn from the model's axes (x nod, y turn, z tilt; Y up, +Z forward) into a bound
     character's head prim: a Z-up character's turn is about its own Z. ``mesh_to_head``: the linear
-    part of the mesh-to-head transform, USD row vectors (``p @ M``), scale and shear removed here;
-    ``character_to_template``: the binding's rotation (column vectors). Orthogonal; det -1 for a
-    mirrored head."""
-    u, _, vt = np.linalg.svd(np.asarray(mesh_to_head, np.float64).T)       # nearest orthogonal
-    return (u @ vt) @ np.asarray(character_to_template, np.float64).T
+    part of the mesh-to-head transform, USD row vectors (``p @ M``; scale and shear are removed);
+    ``character_to_template``: the binding's rotation (column vectors)."""
+    return nearest_rotation(np.asarray(mesh_to_head, np.float64).T) @ np.asarray(character_to_template, np.float64).T
 
 
 def head_to_stage(plan, head: np.ndarray) -> np.ndarray:
-    """Engine head output ``[..., 3]`` axis-angle in the model's axes -> the head prim's axes.
-    A rotation vector turns with the axes (times det for a mirror: it is a pseudovector)."""
-    axes = plan.head_axes
-    if axes is None:
+    """Engine head output ``[..., 3]`` axis-angle in the model's axes -> the head prim's axes."""
+    if plan.head_axes is None:
         return head
-    return (np.linalg.det(axes) * (np.asarray(head, np.float64) @ axes.T)).astype(np.asarray(head).dtype)
+    return in_axes(head, plan.head_axes).astype(np.asarray(head).dtype)
 
 
 def head_to_engine(plan, values: np.ndarray) -> np.ndarray:
     """Known head values ``[F, 3]`` axis-angle in the head prim's axes -> the model's."""
-    axes = plan.head_axes
-    if axes is None:
+    if plan.head_axes is None:
         return values
-    return (np.linalg.det(axes) * (np.asarray(values, np.float64) @ axes)).astype(np.asarray(values).dtype)
+    return in_axes(values, plan.head_axes.T).astype(np.asarray(values).dtype)
 
 
 def check_bound(plan, face_model) -> None:

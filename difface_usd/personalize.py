@@ -1,11 +1,14 @@
-"""``personalize``: fine-tune the face model on takes of one actor read from USD. Behind
+"""``personalize``: fine-tune the models on takes of one actor read from USD. Behind
 ``difface personalize``.
 
 Takes are read and checked on the stage side (``stage.take``) before anything is written; the
 tail of each take is held out for validation; the fine-tune is the engine's own
-(``training.train`` with ``init`` + ``new_style``, resumable in the output folder); the folder
-gets the new face model and the base head model, so a shot selects it with ``difface:model``
-(the folder) and ``difface:style`` (the name).
+(``training.train`` with ``init``, resumable in the output folder). The face learns a new style
+(``new_style``: a shot selects it with ``difface:style``); the head, which has no styles, is
+fine-tuned whole on the takes' head rotation, so it moves with the actor's own spread and bias
+(how much an actor nods and turns is style the audio does not carry: ``docs/model_card.md``). A
+part not fine-tuned is copied from the base, so the folder is a complete model ``difface:model``
+selects.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ from typing import Callable
 import numpy as np
 
 from difface_usd.atomic import replacing, write_text
-from difface_usd.errors import ModelError, OutputError
+from difface_usd.errors import ModelError, OutputError, StageError
 
 VAL_FRACTION = 0.15       # of each take, at its end
 MIN_VAL_S = 1.0
@@ -33,33 +36,36 @@ class PersonalizeRequest:
     prim: str | None = None
     name: str = "actor"
     steps: int = 300
-    mode: str = "style+decoder"
+    mode: str = "style+decoder"       # what of the face trains (the head trains whole)
     base: str | None = None           # model folder to start from (None: the shipped models)
     seed: int = 0
-    eval_steps: int = 25              # DDIM steps of the validation synthesis
+    eval_steps: int = 25              # DDIM steps of the face's validation synthesis
     batch_size: int = 8
+    parts: tuple[str, ...] | None = None   # None: the face, and the head where every take has head motion
 
 
 @dataclass
 class PersonalizeSummary:
     model: str
-    style: str
+    style: str | None                 # the face's new style; None when only the head was fine-tuned
     mode: str
     steps: int
     takes: list[dict]
     train_seconds: float
     val_seconds: float
-    val_loss: float | None
+    val_loss: dict                    # per fine-tuned part
+    parts: tuple[str, ...] = ()
     validation: dict = field(default_factory=dict)    # {"generalised": {...}, "personalised": {...}}
 
     def as_dict(self) -> dict:
         return {"model": self.model, "style": self.style, "mode": self.mode, "steps": self.steps,
-                "takes": self.takes, "trainSeconds": round(self.train_seconds, 3),
+                "parts": list(self.parts), "takes": self.takes, "trainSeconds": round(self.train_seconds, 3),
                 "valSeconds": round(self.val_seconds, 3), "valLoss": self.val_loss, "validation": self.validation}
 
 
 def _split(take, name: str, index: int):
-    """(train clip, validation clip): the last VAL_FRACTION (at least MIN_VAL_S) is held out."""
+    """(train clip, validation clip): the last VAL_FRACTION (at least MIN_VAL_S) is held out; the
+    head track with them where the take has one."""
     from difface_usd.datasets.base import Clip
 
     n = take.vertices.shape[0]
@@ -69,32 +75,38 @@ def _split(take, name: str, index: int):
     at = lambda frame: int(round(frame / take.fps * rate))  # noqa: E731
     clip = lambda a, b, split: Clip(id=f"{name}_{index}_{split}", subject=name, fps=take.fps,  # noqa: E731
                                     audio=take.audio.samples[at(a):at(b)].astype(np.float32), sample_rate=rate,
-                                    vertices=take.vertices[a:b], template=take.rest, meta={"split": split})
+                                    vertices=take.vertices[a:b], template=take.rest, meta={"split": split},
+                                    head=None if take.head is None else take.head[a:b])
     return clip(0, cut, "train"), clip(cut, n, "val")
 
 
-def _check_out(out: Path, style: str) -> None:
-    """A new folder, or one an earlier (possibly interrupted) personalize run of ``style`` wrote."""
+def _check_out(out: Path, style: str | None) -> None:
+    """A new folder, or one an earlier (possibly interrupted) personalize run wrote (of ``style``,
+    when the face is fine-tuned)."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / "face.train_state.safetensors").is_file():
+    from difface_usd.engine.checkpoints import PARTS
+    resumable = any((out / f"{part}.train_state.safetensors").is_file() for part in PARTS)
+    if out.is_dir() and any(out.iterdir()) and not resumable:
         raise OutputError(f"{out}: is not empty and holds no personalize run to resume; choose a new --out")
     saved = out / "face.json"
-    if saved.is_file() and json.loads(saved.read_text()).get("styles", [None])[-1:] != [style]:
+    if style is not None and saved.is_file() and json.loads(saved.read_text()).get("styles", [None])[-1:] != [style]:
         raise OutputError(f"{out}: holds a personalize run of another style; choose a new --out or its --name")
 
 
-def _copy_head(base, out: Path) -> None:
-    if base.head is None:
+def _copy_part(base, part: str, out: Path) -> None:
+    """The base's ``part`` model into ``out`` as it is (a part this run does not fine-tune)."""
+    loaded = getattr(base, part)
+    if loaded is None:
         return
     from difface_usd.engine.checkpoints import paths_for
 
-    for src, dest in zip(paths_for(base.head.path.with_suffix("")), paths_for(out / "head")):
+    for src, dest in zip(paths_for(loaded.path.with_suffix("")), paths_for(out / part)):
         with replacing(dest) as tmp:
             shutil.copyfile(src, tmp)
 
 
-def _scores(clips, model, style, regions, req: PersonalizeRequest) -> dict:
+def _face_scores(clips, model, style, regions, req: PersonalizeRequest) -> dict:
     from difface_usd import metrics
     from difface_usd.engine.api import synthesize
 
@@ -111,57 +123,120 @@ def _scores(clips, model, style, regions, req: PersonalizeRequest) -> dict:
     return {k: round(float(np.mean(v)), 4) for k, v in figures.items()}
 
 
+HEAD_FIGURES = ("mean", "std")      # per axis, degrees: what the head's fine-tune is for
+
+
+def _head_scores(clips, model, req: PersonalizeRequest) -> dict:
+    """The held-out tails' head statistics at the head model's defaults, the take's beside them."""
+    from difface_usd.engine.api import synthesize
+    from difface_usd.evaluation import head_scores
+
+    figures: dict[str, list[float]] = {}
+    for clip in clips:
+        head = synthesize((clip.audio, clip.sample_rate), model=model, seed=req.seed, parts=("head",)).head
+        n = min(head.shape[1], len(clip.head))
+        for key, value in head_scores(head[:, :n], clip.head[:n], clip.fps).items():
+            stat = key.split("_")[1]
+            if stat in HEAD_FIGURES:
+                figures.setdefault(key, []).append(value)
+    return {k: round(float(np.mean(v)), 4) for k, v in figures.items()}
+
+
+def _parts(req: PersonalizeRequest, takes) -> tuple[str, ...]:
+    """The parts to fine-tune: as asked (the head needs head motion in every take), else the face
+    plus the head where every take has head motion."""
+    from difface_usd.engine.checkpoints import PARTS
+
+    if req.parts is None:
+        return ("face", "head") if all(t.head is not None for t in takes) else ("face",)
+    unknown = [p for p in req.parts if p not in PARTS]
+    if unknown or not req.parts:
+        raise ModelError(f"--part {', '.join(unknown) or '(none)'}: expected some of {', '.join(PARTS)}")
+    if "head" in req.parts:
+        for take in takes:
+            if take.head is None:
+                raise StageError(f"{take.file}:{take.prim}: no head motion to fine-tune the head on (no "
+                                 "ancestor with DiffaceHeadAPI or an animated transform)")
+    return tuple(p for p in PARTS if p in req.parts)
+
+
+def _check_request(req: PersonalizeRequest) -> None:
+    if not req.name.strip() or req.name != req.name.strip():
+        raise ModelError(f"--name {req.name!r}: a style name must be non-empty, without surrounding spaces")
+    if req.steps < 1:
+        raise ModelError(f"--steps {req.steps}: must be at least 1")
+    from difface_usd.engine.training import TUNE_MODES
+    if req.mode not in TUNE_MODES:
+        raise ModelError(f"--mode {req.mode!r}: expected one of {', '.join(TUNE_MODES)}")
+
+
+def _fine_tune(part: str, base, train_clips, val_clips, out: Path, req: PersonalizeRequest, progress) -> float | None:
+    """Fine-tune the base's ``part`` into ``out`` (the face with a new style, the head whole); its val loss."""
+    from difface_usd.engine.training import TrainConfig, train
+
+    loaded = base.get(part)
+    defaults = loaded.config["defaults"]
+    face = part == "face"
+    cfg = TrainConfig(part=part, steps=req.steps, batch_size=req.batch_size, seed=req.seed,
+                      init=str(loaded.path), new_style=req.name if face else None, tune=req.mode if face else "full",
+                      sampler=defaults["sampler"], sample_steps=int(defaults["steps"]),
+                      guidance=float(defaults["guidance"]), val_every=max(1, req.steps // 10),
+                      save_every=max(1, req.steps // 5))
+    path = train(train_clips, out, cfg, val_clips=val_clips, progress=progress)
+    return json.loads(path.with_suffix(".json").read_text())["training"]["val_loss"]
+
+
 def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> PersonalizeSummary:
     """Read and check every take, fine-tune, write the model folder and its summary.
 
     ``progress`` is ``train``'s callback: called with an ``engine.training.TrainStep`` per step."""
     from difface_usd.engine.api import load_models
-    from difface_usd.engine.training import TUNE_MODES, TrainConfig, train
     from difface_usd.evaluation import default_regions
     from difface_usd.stage.take import read_take
 
-    if not req.name.strip() or req.name != req.name.strip():
-        raise ModelError(f"--name {req.name!r}: a style name must be non-empty, without surrounding spaces")
-    if req.steps < 1:
-        raise ModelError(f"--steps {req.steps}: must be at least 1")
-    if req.mode not in TUNE_MODES:
-        raise ModelError(f"--mode {req.mode!r}: expected one of {', '.join(TUNE_MODES)}")
+    _check_request(req)
     base = load_models(req.base)
     if base.face is None:
         raise ModelError(f"{req.base}: has no face model to personalise")
     if req.name in base.face.config.get("styles", []):
         raise ModelError(f"{base.face.path}: already has a style {req.name!r}; choose another --name")
     takes = [read_take(t, template=base.face.template, fps=base.face.fps, prim=req.prim) for t in req.takes]
+    parts = _parts(req, takes)
+    if "head" in parts and base.head is None:
+        raise ModelError(f"{req.base}: has no head model to personalise")
     out = Path(req.out).absolute()
-    _check_out(out, req.name)
+    _check_out(out, req.name if "face" in parts else None)
 
     pairs = [_split(take, req.name, i) for i, take in enumerate(takes)]
     train_clips, val_clips = [p[0] for p in pairs], [p[1] for p in pairs]
-    defaults = base.face.config["defaults"]
-    cfg = TrainConfig(part="face", steps=req.steps, batch_size=req.batch_size, seed=req.seed,
-                      init=str(base.face.path), new_style=req.name, tune=req.mode,
-                      sampler=defaults["sampler"], sample_steps=int(defaults["steps"]),
-                      guidance=float(defaults["guidance"]), val_every=max(1, req.steps // 10),
-                      save_every=max(1, req.steps // 5))
     out.mkdir(parents=True, exist_ok=True)
-    face_path = train(train_clips, out, cfg, val_clips=val_clips, progress=progress)
-    _copy_head(base, out)
+    val_loss = {part: _fine_tune(part, base, train_clips, val_clips, out, req, progress) for part in parts}
+    for part in ("face", "head"):
+        if part not in parts:
+            _copy_part(base, part, out)
 
     tuned = load_models(out)
-    regions = default_regions(base.face.template.shape[0])
-    validation = {"generalised": _scores(val_clips, base, None, regions, req),
-                  "personalised": _scores(val_clips, tuned, req.name, regions, req)}
+    validation = {"generalised": {}, "personalised": {}}
+    if "face" in parts:
+        regions = default_regions(base.face.template.shape[0])
+        validation["generalised"].update(_face_scores(val_clips, base, None, regions, req))
+        validation["personalised"].update(_face_scores(val_clips, tuned, req.name, regions, req))
+    if "head" in parts:
+        validation["generalised"].update(_head_scores(val_clips, base, req))
+        validation["personalised"].update(_head_scores(val_clips, tuned, req))
     summary = PersonalizeSummary(
-        model=str(out), style=req.name, mode=req.mode, steps=req.steps,
-        takes=[{"file": t.file, "prim": t.prim, "seconds": round(t.seconds, 3)} for t in takes],
+        model=str(out), style=req.name if "face" in parts else None, mode=req.mode, steps=req.steps,
+        takes=[{"file": t.file, "prim": t.prim, "seconds": round(t.seconds, 3), "head": t.head_prim} for t in takes],
         train_seconds=sum(c.n_frames for c in train_clips) / base.face.fps,
         val_seconds=sum(c.n_frames for c in val_clips) / base.face.fps,
-        val_loss=json.loads(face_path.with_suffix(".json").read_text())["training"]["val_loss"],
-        validation=validation)
+        val_loss=val_loss, parts=parts, validation=validation)
     write_text(out / SUMMARY, json.dumps(summary.as_dict(), indent=2, sort_keys=True) + "\n")
     return summary
 
 
 def model_folder_hint(summary: PersonalizeSummary) -> str:
-    return (f"select it on a face mesh with  asset difface:model = @{os.path.relpath(summary.model)}@  and  "
-            f'difface:style = "{summary.style}"')
+    model = f"asset difface:model = @{os.path.relpath(summary.model)}@"
+    if summary.style is None:
+        return f"select it on a face mesh with  {model}"
+    return f'select it on a face mesh with  {model}  and  difface:style = "{summary.style}"'
+

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 from click.testing import CliRunner
-from pxr import Usd
+from pxr import Usd, UsdGeom
 
 from difface_cli.main import cli
 from difface_usd.errors import AudioError, OutputError, StageError, TopologyError
@@ -112,3 +112,71 @@ def test_cli_refusal_is_one_line(tmp_path, tiny_model):
                           str(tmp_path / "m"), "--model", str(tiny_model)], capture_output=True, text=True)
     assert run.returncode == 2 and run.stderr.startswith("difface: error: ") and "3 s" in run.stderr
     assert not (tmp_path / "m").exists()
+
+
+def _head_track(seconds: float, fps: float = 30.0) -> np.ndarray:
+    """[F, 3] a take's head motion: a nod, a turn and a tilt of a few degrees, each its own rhythm."""
+    t = np.arange(int(round(seconds * fps))) / fps
+    return np.radians(np.stack([4 * np.sin(2.1 * t), 6 * np.sin(0.9 * t + 1) + 3, 2 * np.cos(1.7 * t)], 1))
+
+
+def _head_take(folder, *, seconds=4.0, name="headtake"):
+    clip = make_clip(3, N_VERTICES, seconds, subject="new")
+    sf.write(str(folder / f"{name}.wav"), clip.audio, clip.sample_rate)
+    write_take(folder / f"{name}.usda", vertices=clip.vertices[: int(round(seconds * 30))], faces=tiny_faces(),
+               tcps=30.0, audio=str(folder / f"{name}.wav"), rest=clip.template, head=_head_track(seconds))
+    return folder / f"{name}.usda", clip.template
+
+
+def test_a_take_reads_its_head_motion_in_the_models_axes(tmp_path):
+    from difface_usd.stage.take import read_take
+
+    take, template = _head_take(tmp_path)
+    read = read_take(take, template=template, fps=30.0)
+    assert read.head_prim == "/Take"
+    np.testing.assert_allclose(read.head, _head_track(4.0), atol=1e-5)
+    stage = Usd.Stage.Open(str(take))            # the mesh lies Z-up in its head: the same motion, its own axes
+    UsdGeom.Xformable(stage.GetPrimAtPath("/Take/Face")).AddRotateXOp().Set(90.0)
+    stage.GetRootLayer().Export(str(tmp_path / "zup.usda"))
+    turned = read_take(tmp_path / "zup.usda", template=template, fps=30.0).head
+    head_to_model = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])     # the head's +Z is the mesh's up
+    np.testing.assert_allclose(turned, _head_track(4.0) @ head_to_model.T, atol=1e-5)
+    static = Usd.Stage.Open(str(take))
+    static.GetPrimAtPath("/Take").GetAttribute("xformOp:orient").Clear()
+    static.GetRootLayer().Export(str(tmp_path / "still.usda"))
+    assert read_take(tmp_path / "still.usda", template=template, fps=30.0).head is None
+
+
+def test_a_take_with_head_motion_fine_tunes_the_head_as_well(tmp_path, tiny_model):
+    from difface_usd.engine.checkpoints import paths_for
+
+    take, _ = _head_take(tmp_path)
+    out = tmp_path / "both"
+    summary = personalize(PersonalizeRequest([str(take)], str(out), name="nodder", steps=4, base=str(tiny_model)))
+    assert summary.parts == ("face", "head") and summary.takes[0]["head"] == "/Take"
+    head = json.loads((out / "head.json").read_text())["training"]
+    assert head["completed_steps"] == 4 and head["init"] == str(paths_for(tiny_model / "head")[0])
+    assert (out / "head.safetensors").read_bytes() != (tiny_model / "head.safetensors").read_bytes()
+    for which in ("generalised", "personalised"):
+        figures = summary.validation[which]
+        assert {"head_std_turn", "head_std_turn_gt", "head_mean_nod", "vertexErrorMm"} <= set(figures)
+        assert figures["head_mean_turn_gt"] == pytest.approx(summary.validation["generalised"]["head_mean_turn_gt"])
+    assert set(summary.val_loss) == {"face", "head"}
+
+
+def test_head_only_keeps_the_base_face_and_needs_head_motion(tmp_path, tiny_model):
+    take, _ = _head_take(tmp_path)
+    out = tmp_path / "head_only"
+    summary = personalize(PersonalizeRequest([str(take)], str(out), steps=3, base=str(tiny_model), parts=("head",)))
+    assert summary.parts == ("head",) and summary.style is None
+    assert (out / "face.safetensors").read_bytes() == (tiny_model / "face.safetensors").read_bytes()
+    assert "vertexErrorMm" not in summary.validation["personalised"]
+    from difface_usd.personalize import model_folder_hint
+    assert "difface:style" not in model_folder_hint(summary)
+
+    still = _take(tmp_path)                       # no head motion: --part head is refused, nothing written
+    before = digest_files(tmp_path)
+    run = CliRunner().invoke(cli, ["personalize", str(still), "--out", str(tmp_path / "m"), "--part", "head",
+                                   "--model", str(tiny_model)])
+    assert isinstance(run.exception, StageError) and "no head motion" in str(run.exception)
+    assert digest_files(tmp_path) == before and not (tmp_path / "m").exists()

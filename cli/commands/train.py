@@ -35,19 +35,22 @@ def _default(name: str, **kw):
 
 @contextmanager
 def _train_bar(enabled: bool, part: str):
-    """A ``progress(TrainStep)`` callback drawing a rich bar (None when quiet)."""
+    """A ``progress(TrainStep)`` callback drawing a rich bar (None when quiet). ``part`` labels it
+    (e.g. "face (actor)"); a step of another part shows that part's name (personalize trains the
+    face, then the head)."""
     if not enabled:
         yield None
         return
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    with Progress(TextColumn(f"train {part}"), BarColumn(), MofNCompleteColumn(),
+    with Progress(TextColumn("train {task.fields[part]}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("{task.fields[info]}"), TimeRemainingColumn()) as bar:
-        task = bar.add_task("train", total=None, info="")
+        task = bar.add_task("train", total=None, info="", part=part)
 
         def report(s) -> None:
             info = f"loss {s.loss:.4f}" + (f" val {s.val_loss:.4f}" if s.val_loss is not None else "")
-            bar.update(task, completed=s.step, total=s.total, info=info)
+            shown = part if part.split()[0] == s.part else s.part
+            bar.update(task, completed=s.step, total=s.total, info=info, part=shown)
 
         yield report
 

@@ -36,3 +36,25 @@ def nlerp(q0: np.ndarray, q1: np.ndarray, weight: np.ndarray) -> np.ndarray:
     w = np.asarray(weight, dtype=np.float64)[..., None]
     q = (1.0 - w) * q0 + w * q1
     return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def nearest_rotation(linear: np.ndarray) -> np.ndarray:
+    """[3, 3] the orthogonal matrix nearest ``linear`` (scale and shear removed; det -1 for a mirror)."""
+    u, _, vt = np.linalg.svd(np.asarray(linear, dtype=np.float64))
+    return u @ vt
+
+
+def in_axes(rotvec: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``[..., 3]`` re-expressed in other axes: ``axes`` [3, 3] (orthogonal, column
+    vectors) maps the vectors' frame into the new one. A rotation vector is a pseudovector, so a
+    mirror (det -1) also flips its sign: the rotation stays proper (``R' = A R A^T``)."""
+    axes = np.asarray(axes, dtype=np.float64)
+    return np.linalg.det(axes) * (np.asarray(rotvec, dtype=np.float64) @ axes.T)
+
+
+def matrix_to_axis_angle(matrix: np.ndarray) -> np.ndarray:
+    """``[..., 3, 3]`` rotations (column vectors) -> axis-angle ``[..., 3]``."""
+    from scipy.spatial.transform import Rotation
+
+    m = np.asarray(matrix, dtype=np.float64)
+    return Rotation.from_matrix(m.reshape(-1, 3, 3)).as_rotvec().reshape(*m.shape[:-2], 3)

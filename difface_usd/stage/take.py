@@ -1,5 +1,6 @@
-"""Read a take for personalisation: a tracked or animated face mesh (time-sampled points) and its
-recorded line (the mesh's ``difface:audio`` target, else the take's only SpatialAudio prim).
+"""Read a take for personalisation: a tracked or animated face mesh (time-sampled points), its
+recorded line (the mesh's ``difface:audio`` target, else the take's only SpatialAudio prim) and,
+where the take has one, the head's tracked rotation (``head_motion``).
 
 Every check runs here, where the take enters, so ``difface personalize`` writes nothing for a bad
 take. The mesh must have the model's topology, or carry a character binding to it (#9: read
@@ -12,13 +13,15 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-from pxr import Sdf, Usd, UsdGeom, UsdMedia
+from pxr import Gf, Sdf, Usd, UsdGeom, UsdMedia
 
 from difface_usd.errors import AudioError, StageError, TopologyError
 from difface_usd.stage import names
 from difface_usd.stage.audio import ShotAudio, read_shot_audio, spatial_audio
+from difface_usd.stage.rotation import (axis_angle_to_quat, in_axes, matrix_to_axis_angle, nearest_rotation,
+                                        quat_to_axis_angle)
 from difface_usd.stage.stage_io import open_stage
-from difface_usd.stage.timing import resample_frames
+from difface_usd.stage.timing import resample_frames, resample_rotations
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
 
 MIN_TAKE_S = 3.0
@@ -34,6 +37,8 @@ class Take:
     vertices: np.ndarray        # [F, V, 3] float32, metres, the mesh's local space
     rest: np.ndarray            # [V, 3] the mesh's untimed points (else its first frame)
     audio: ShotAudio
+    head: np.ndarray | None = None   # [F, 3] axis-angle radians in the model's axes; None: no head motion
+    head_prim: str | None = None
 
     @property
     def seconds(self) -> float:
@@ -75,21 +80,62 @@ def _bound(mesh: Usd.Prim):
     return read_binding(mesh)
 
 
+def _head_prim(mesh: Usd.Prim) -> Usd.Prim | None:
+    """The prim whose rotation is the take's head motion: the mesh's nearest ancestor (or itself)
+    with DiffaceHeadAPI, else the nearest whose transform is animated; None if neither moves."""
+    chain = [p for p in _ancestry(mesh) if p.IsA(UsdGeom.Xformable)]
+    moving = [p for p in chain if UsdGeom.Xformable(p).TransformMightBeTimeVarying()]
+    marked = [p for p in chain if p.HasAPI(names.HEAD_API)]
+    if marked:
+        return marked[0] if marked[0] in moving else None
+    return moving[0] if moving else None
+
+
+def _ancestry(prim: Usd.Prim):
+    while prim and not prim.IsPseudoRoot():
+        yield prim
+        prim = prim.GetParent()
+
+
+def head_motion(mesh: Usd.Prim, times, *, to_model_axes: np.ndarray, where: str) -> tuple[np.ndarray, str] | None:
+    """([N, 3] axis-angle per time code in the model's axes, the head prim) or None: the rotation of
+    the head prim's own transform (``_head_prim``; its parents place the character and are not
+    motion). ``to_model_axes`` [3, 3] turns the mesh's axes into the model's (identity for the
+    model's own topology, the binding's rotation for a bound character)."""
+    head = _head_prim(mesh)
+    if head is None:
+        return None
+    xformable = UsdGeom.Xformable(head)
+    cache = UsdGeom.XformCache(Usd.TimeCode.Default())
+    mesh_in_head, _ = cache.ComputeRelativeTransform(mesh, head)
+    mesh_to_head = nearest_rotation(np.asarray(mesh_in_head)[:3, :3].T)        # column vectors
+    axes = np.asarray(to_model_axes, np.float64) @ mesh_to_head.T             # head -> model
+    local = np.stack([np.asarray(xformable.GetLocalTransformation(Usd.TimeCode(t)))[:3, :3].T for t in times])
+    if not np.isfinite(local).all():
+        raise StageError(f"{where}: the head {head.GetPath()} has NaN or infinite transforms")
+    turns = np.stack([nearest_rotation(m) for m in local])
+    if (np.linalg.det(turns) < 0).any():
+        raise StageError(f"{where}: the head {head.GetPath()} mirrors (negative scale); mirror a parent prim instead")
+    rotations = matrix_to_axis_angle(turns)
+    return in_axes(rotations, axes), str(head.GetPath())
+
+
 def _to_model(mesh: Usd.Prim, points: np.ndarray, template: np.ndarray, where: str):
-    """A map from the take's points to the model's vertices: identity for the model's own
-    topology, the character binding's ``to_template`` for a bound mesh."""
+    """(a map from the take's points to the model's vertices, [3, 3] the mesh's axes in the
+    model's): identity for the model's own topology, the character binding's ``to_template`` and
+    rotation for a bound mesh."""
     n = template.shape[0]
     if points.shape[1] != n:
         binding = _bound(mesh)
         if binding is None:
             raise TopologyError(f"{where}: mesh has {points.shape[1]} points; the face model has {n} and the mesh "
                                 "has no character binding to it")
-        return lambda p: np.asarray(binding.to_template(p), np.float32)
+        return (lambda p: np.asarray(binding.to_template(p), np.float32)), binding.similarity.rotation
     stretch = neighbour_stretch(template, points[0])
     if stretch > MAX_STRETCH:
         raise TopologyError(f"{where}: mesh has the model's {n} points but not its vertex order "
                             f"(neighbours {stretch:.0f}x farther apart)")
-    return lambda p: p
+    return (lambda p: p), np.eye(3)
 
 
 def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim: str | None = None) -> Take:
@@ -110,7 +156,7 @@ def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim
     if not np.all(np.isfinite(points)):
         bad = int(np.argwhere(~np.isfinite(points).all(axis=(1, 2)))[0, 0])
         raise StageError(f"{where}: points at time {times[bad]:g} hold NaN or infinite values")
-    to_model = _to_model(mesh, points, template, where)
+    to_model, axes = _to_model(mesh, points, template, where)
     seconds = len(times) / tcps
     if seconds < MIN_TAKE_S:
         raise StageError(f"{where}: the take is {seconds:.2f} s long; personalising needs at least {MIN_TAKE_S:g} s")
@@ -131,13 +177,18 @@ def read_take(path: str | os.PathLike, *, template: np.ndarray, fps: float, prim
     rest_value = attr.Get(Usd.TimeCode.Default())
     rest = np.asarray(rest_value, np.float32) if rest_value is not None and len(rest_value) == points.shape[1] \
         else points[0]
-    return Take(file=file, prim=str(mesh.GetPath()), fps=fps, vertices=vertices, rest=to_model(rest), audio=audio)
+    motion = head_motion(mesh, times, to_model_axes=axes, where=where)
+    head = None if motion is None else \
+        quat_to_axis_angle(resample_rotations(axis_angle_to_quat(motion[0]), tcps, fps, n_model)).astype(np.float32)
+    return Take(file=file, prim=str(mesh.GetPath()), fps=fps, vertices=vertices, rest=to_model(rest), audio=audio,
+                head=head, head_prim=None if motion is None else motion[1])
 
 
 def write_take(path: str | os.PathLike, *, vertices: np.ndarray, faces: np.ndarray, tcps: float, audio: str,
-               start: float = 1.0, rest: np.ndarray | None = None) -> None:
+               start: float = 1.0, rest: np.ndarray | None = None, head: np.ndarray | None = None) -> None:
     """A take file as a studio exports one: ``/Take/Face`` with time-sampled points on frames
-    ``start``.., ``/Take/Audio`` a SpatialAudio of ``audio`` (for tests, scripts and tutorials)."""
+    ``start``.., ``/Take/Audio`` a SpatialAudio of ``audio`` (for tests, scripts and tutorials);
+    with ``head`` ([F, 3] axis-angle per frame), ``/Take`` an Xform turning the face with it."""
     from difface_usd.stage.layers import atomic_export, relative_asset_path
 
     layer = Sdf.Layer.CreateAnonymous(".usda")
@@ -146,6 +197,10 @@ def write_take(path: str | os.PathLike, *, vertices: np.ndarray, faces: np.ndarr
     stage.SetFramesPerSecond(tcps)
     stage.SetStartTimeCode(start)
     stage.SetEndTimeCode(start + len(vertices) - 1)
+    if head is not None:
+        orient = UsdGeom.Xform.Define(stage, "/Take").AddOrientOp()
+        for i, q in enumerate(axis_angle_to_quat(head)):
+            orient.Set(Gf.Quatf(float(q[0]), Gf.Vec3f(*map(float, q[1:]))), start + i)
     mesh = UsdGeom.Mesh.Define(stage, "/Take/Face")
     mesh.GetFaceVertexCountsAttr().Set(np.full(len(faces), 3, np.int32))
     mesh.GetFaceVertexIndicesAttr().Set(np.asarray(faces, np.int32).ravel())
