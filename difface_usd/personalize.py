@@ -170,7 +170,8 @@ def _check_request(req: PersonalizeRequest) -> None:
         raise ModelError(f"--mode {req.mode!r}: expected one of {', '.join(TUNE_MODES)}")
 
 
-def _fine_tune(part: str, base, train_clips, val_clips, out: Path, req: PersonalizeRequest, progress) -> float | None:
+def _fine_tune(part: str, base, *, train_clips, val_clips, out: Path, req: PersonalizeRequest,
+               progress) -> float | None:
     """Fine-tune the base's ``part`` into ``out`` (the face with a new style, the head whole); its val loss."""
     from difface_usd.engine.training import TrainConfig, train
 
@@ -210,7 +211,8 @@ def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> Pe
     pairs = [_split(take, req.name, i) for i, take in enumerate(takes)]
     train_clips, val_clips = [p[0] for p in pairs], [p[1] for p in pairs]
     out.mkdir(parents=True, exist_ok=True)
-    val_loss = {part: _fine_tune(part, base, train_clips, val_clips, out, req, progress) for part in parts}
+    val_loss = {part: _fine_tune(part, base, train_clips=train_clips, val_clips=val_clips, out=out, req=req,
+                                 progress=progress) for part in parts}
     for part in ("face", "head"):
         if part not in parts:
             _copy_part(base, part, out)

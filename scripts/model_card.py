@@ -9,7 +9,8 @@ test split and on the held-out TTS voice (``sweeps``), rows at the paper's sampl
 (ancestral, 500 steps, s = 0.5 and s = 1: ``paper_setting``), the face at its own default sampler
 for a few scales (``default_setting``: open vowels and closures), the corpus' style-ambiguity
 Lip-Sync floor, head keyframe / in-between edit accuracy and seams (``head_edits``), head rotation
-statistics beside the ground truth (``head_statistics``) and long lines (``long_lines``).
+statistics beside the ground truth (``head_statistics``), long lines (``long_lines``) and the head
+fine-tuned on a take of each actor by ``difface personalize`` (``head_personalisation``).
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ from difface_usd.datasets import open_dataset
 
 PAPER_GUIDANCE = 0.5   # the paper's default scale, measured at its sampler (DDPM, 500 steps)
 SECTIONS = ("sweeps", "paper_setting", "default_setting", "style_ambiguity_floor", "head_edits",
-            "head_statistics", "long_lines")
+            "head_statistics", "long_lines", "head_personalisation")
 
 
 def sweep(models, data: str, split: str, scales, samples: int, steps: int, sampler: str, limit: int | None):
@@ -68,6 +69,61 @@ def head_statistics(models, data: str, split: str, limit: int | None):
     keys = [*evaluation.HEAD_METRICS, "ba", "ba_gt"]
     return {"split": split, "clips": len(report.clips), "seconds": round(time.perf_counter() - t0, 1),
             **{k: round(summary[k], 3) for k in keys if k in summary}}
+
+
+def _write_takes(clips, folder: Path, seconds: float, faces: np.ndarray) -> list[Path]:
+    """The first of ``clips`` long enough for a take, as USD take files (face points, line, head
+    rotation), until they hold ``seconds``."""
+    import soundfile as sf
+
+    from difface_usd.stage.take import MIN_TAKE_S, write_take
+
+    takes, total = [], 0.0
+    for clip in clips:
+        if total >= seconds:
+            break
+        if clip.n_frames / clip.fps < MIN_TAKE_S + 0.1:
+            continue
+        sf.write(str(folder / f"{clip.id}.wav"), clip.audio, clip.sample_rate)
+        write_take(folder / f"{clip.id}.usda", vertices=clip.vertices, faces=faces, tcps=clip.fps,
+                   audio=str(folder / f"{clip.id}.wav"), rest=clip.template, head=clip.head)
+        takes.append(folder / f"{clip.id}.usda")
+        total += clip.n_frames / clip.fps
+    return takes
+
+
+def head_personalisation(models, data: str, split: str, take_seconds: float, steps: int, samples: int) -> dict:
+    """Per actor of ``split``: its head fine-tuned by ``personalize`` (``--part head``) on takes of
+    its first clips (``take_seconds``), and the head statistics of its other clips at the head's
+    defaults (``samples`` per clip), generalised and personalised, beside the ground truth's."""
+    import tempfile
+
+    from difface_usd.assets import default_head
+    from difface_usd.engine.api import Models, load_models
+    from difface_usd.personalize import PersonalizeRequest, personalize
+
+    dataset = open_dataset(data, split=split)
+    clips = [dataset[i] for i in range(len(dataset))]
+    faces = default_head().faces
+    out = {"split": split, "takeSeconds": take_seconds, "steps": steps, "samples": samples, "actors": {}}
+    for actor in sorted({c.subject for c in clips}):
+        mine = [c for c in clips if c.subject == actor]
+        with tempfile.TemporaryDirectory() as tmp:
+            takes = _write_takes(mine, Path(tmp), take_seconds, faces)
+            used = {p.stem for p in takes}
+            held_out = [c for c in mine if c.id not in used]
+            t0 = time.perf_counter()
+            summary = personalize(PersonalizeRequest([str(t) for t in takes], str(Path(tmp) / "model"), parts=("head",),
+                                                     steps=steps, base=models.source or None))
+            tuned = load_models(Path(tmp) / "model").head
+            row = {"takes": len(takes), "takeSeconds": round(sum(t["seconds"] for t in summary.takes), 1),
+                   "heldOutClips": len(held_out), "fineTuneSeconds": round(time.perf_counter() - t0, 1)}
+            for name, head in (("generalised", models.head), ("personalised", tuned)):
+                figures = evaluation.evaluate(Models(head=head, source=models.source), held_out,
+                                              samples=samples).summary()
+                row[name] = {k: round(figures[k], 3) for k in evaluation.HEAD_METRICS if k in figures}
+        out["actors"][actor] = row
+    return out
 
 
 def long_lines(models, data: str, seconds) -> dict:
@@ -205,6 +261,9 @@ def measure(models, args, only: set[str], scales: list[float]) -> dict:
         result["head_statistics"] = [head_statistics(models, args.data, split, args.limit) for split in splits]
     if "long_lines" in only:
         result["long_lines"] = long_lines(models, args.data, [float(s) for s in args.long_seconds.split(",")])
+    if "head_personalisation" in only:
+        result["head_personalisation"] = [head_personalisation(models, args.data, split, args.take_seconds,
+                                                               args.tune_steps, args.samples) for split in splits]
     return result
 
 
@@ -230,6 +289,9 @@ def main(argv=None) -> int:
                     help="scales for the face at its default sampler (open vowels, closures)")
     ap.add_argument("--long-seconds", default="60,600", help="lengths of the long-line head check")
     ap.add_argument("--splits", default="test,unseen_voice", help="splits to measure each section on")
+    ap.add_argument("--take-seconds", type=float, default=40.0,
+                    help="head_personalisation: seconds of each actor's clips given to difface personalize")
+    ap.add_argument("--tune-steps", type=int, default=300, help="head_personalisation: fine-tuning steps")
     ap.add_argument("--only", default=",".join(SECTIONS), help="sections to measure: " + ", ".join(SECTIONS))
     ap.add_argument("--update", action="store_true",
                     help="keep the other sections of an existing <out>.json (each records its own settings)")
