@@ -10,7 +10,7 @@ test split and on the held-out TTS voice (``sweeps``), rows at the paper's sampl
 for a few scales (``default_setting``: open vowels and closures), the corpus' style-ambiguity
 Lip-Sync floor, head keyframe / in-between edit accuracy and seams (``head_edits``), head rotation
 statistics beside the ground truth (``head_statistics``), long lines (``long_lines``) and the head
-fine-tuned on a take of each actor by ``difface personalize`` (``head_personalisation``).
+fine-tuned on a minute-long take of each actor by ``difface personalize`` (``head_personalisation``).
 """
 from __future__ import annotations
 
@@ -71,14 +71,36 @@ def head_statistics(models, data: str, split: str, limit: int | None):
             **{k: round(summary[k], 3) for k in keys if k in summary}}
 
 
-def _write_takes(clips, folder: Path, seconds: float, faces: np.ndarray) -> list[Path]:
-    """The first of ``clips`` long enough for a take, as USD take files (face points, line, head
-    rotation), until they hold ``seconds``."""
+def _write_actor_take(actor: dict, folder: Path, seconds: float, seed: int) -> Path:
+    """A continuous take of a corpus actor (``corpus.takes``: new sentences in its voice, its
+    style's motion over the whole recording) as a USD take file: face points, line, head on /Take."""
     import soundfile as sf
 
+    from difface_usd.assets import default_head
+    from difface_usd.corpus.format import SAMPLE_RATE
+    from difface_usd.corpus.motion import FPS
+    from difface_usd.corpus.style import SpeakingStyle
+    from difface_usd.corpus.takes import continuous_take
+    from difface_usd.corpus.tts import Voice
+    from difface_usd.stage.take import write_take
+
+    take = continuous_take(Voice(**actor["voice"]), SpeakingStyle(**actor["style"]), seconds=seconds, seed=seed)
+    head = default_head()
+    sf.write(str(folder / "take.wav"), take.audio, SAMPLE_RATE)
+    write_take(folder / "take.usda", vertices=head.pose(take.weights).astype(np.float32), faces=head.faces,
+               tcps=FPS, audio=str(folder / "take.wav"), rest=head.points, head=take.head)
+    return folder / "take.usda"
+
+
+def _write_clip_takes(clips, folder: Path, seconds: float) -> list[Path]:
+    """The first of ``clips`` long enough for a take, each as a USD take file (face points, line,
+    head rotation on /Take), until they hold ``seconds``."""
+    import soundfile as sf
+
+    from difface_usd.assets import default_head
     from difface_usd.stage.take import MIN_TAKE_S, write_take
 
-    takes, total = [], 0.0
+    takes, total, faces = [], 0.0, default_head().faces
     for clip in clips:
         if total >= seconds:
             break
@@ -92,37 +114,43 @@ def _write_takes(clips, folder: Path, seconds: float, faces: np.ndarray) -> list
     return takes
 
 
+TAKE_KINDS = ("clips", "continuous")   # the actor's own first corpus clips, or one new continuous take
+
+
 def head_personalisation(models, data: str, split: str, take_seconds: float, steps: int, samples: int) -> dict:
-    """Per actor of ``split``: its head fine-tuned by ``personalize`` (``--part head``) on takes of
-    its first clips (``take_seconds``), and the head statistics of its other clips at the head's
-    defaults (``samples`` per clip), generalised and personalised, beside the ground truth's."""
+    """Per actor of ``split`` and per kind of take (TAKE_KINDS, ``take_seconds`` each): its head
+    fine-tuned by ``personalize`` (``--part head``), then scored at the head's defaults
+    (``samples`` per clip) on the actor's clips the take does not hold, generalised and
+    personalised, beside the ground truth's."""
     import tempfile
 
-    from difface_usd.assets import default_head
+    from difface_usd.corpus.format import read_manifest
     from difface_usd.engine.api import Models, load_models
     from difface_usd.personalize import PersonalizeRequest, personalize
 
     dataset = open_dataset(data, split=split)
     clips = [dataset[i] for i in range(len(dataset))]
-    faces = default_head().faces
+    actors = read_manifest(Path(data))["actors"]
     out = {"split": split, "takeSeconds": take_seconds, "steps": steps, "samples": samples, "actors": {}}
-    for actor in sorted({c.subject for c in clips}):
+    for index, actor in enumerate(sorted({c.subject for c in clips})):
         mine = [c for c in clips if c.subject == actor]
-        with tempfile.TemporaryDirectory() as tmp:
-            takes = _write_takes(mine, Path(tmp), take_seconds, faces)
-            used = {p.stem for p in takes}
-            held_out = [c for c in mine if c.id not in used]
-            t0 = time.perf_counter()
-            summary = personalize(PersonalizeRequest([str(t) for t in takes], str(Path(tmp) / "model"), parts=("head",),
-                                                     steps=steps, base=models.source or None))
-            tuned = load_models(Path(tmp) / "model").head
-            row = {"takes": len(takes), "takeSeconds": round(sum(t["seconds"] for t in summary.takes), 1),
-                   "heldOutClips": len(held_out), "fineTuneSeconds": round(time.perf_counter() - t0, 1)}
-            for name, head in (("generalised", models.head), ("personalised", tuned)):
-                figures = evaluation.evaluate(Models(head=head, source=models.source), held_out,
-                                              samples=samples).summary()
-                row[name] = {k: round(figures[k], 3) for k in evaluation.HEAD_METRICS if k in figures}
-        out["actors"][actor] = row
+        out["actors"][actor] = {}
+        for kind in TAKE_KINDS:
+            with tempfile.TemporaryDirectory() as tmp:
+                takes = (_write_clip_takes(mine, Path(tmp), take_seconds) if kind == "clips"
+                         else [_write_actor_take(actors[actor], Path(tmp), take_seconds, seed=index)])
+                held_out = [c for c in mine if c.id not in {p.stem for p in takes}]
+                t0 = time.perf_counter()
+                summary = personalize(PersonalizeRequest([str(t) for t in takes], str(Path(tmp) / "model"),
+                                                         parts=("head",), steps=steps, base=models.source or None))
+                tuned = load_models(Path(tmp) / "model").head
+                row = {"takes": len(takes), "takeSeconds": round(sum(t["seconds"] for t in summary.takes), 1),
+                       "heldOutClips": len(held_out), "fineTuneSeconds": round(time.perf_counter() - t0, 1)}
+                for name, head in (("generalised", models.head), ("personalised", tuned)):
+                    figures = evaluation.evaluate(Models(head=head, source=models.source), held_out,
+                                                  samples=samples).summary()
+                    row[name] = {k: round(figures[k], 3) for k in evaluation.HEAD_METRICS if k in figures}
+            out["actors"][actor][kind] = row
     return out
 
 
@@ -289,9 +317,9 @@ def main(argv=None) -> int:
                     help="scales for the face at its default sampler (open vowels, closures)")
     ap.add_argument("--long-seconds", default="60,600", help="lengths of the long-line head check")
     ap.add_argument("--splits", default="test,unseen_voice", help="splits to measure each section on")
-    ap.add_argument("--take-seconds", type=float, default=40.0,
-                    help="head_personalisation: seconds of each actor's clips given to difface personalize")
-    ap.add_argument("--tune-steps", type=int, default=300, help="head_personalisation: fine-tuning steps")
+    ap.add_argument("--take-seconds", type=float, default=60.0,
+                    help="head_personalisation: seconds of each actor's take given to difface personalize")
+    ap.add_argument("--tune-steps", type=int, default=1000, help="head_personalisation: fine-tuning steps")
     ap.add_argument("--only", default=",".join(SECTIONS), help="sections to measure: " + ", ".join(SECTIONS))
     ap.add_argument("--update", action="store_true",
                     help="keep the other sections of an existing <out>.json (each records its own settings)")

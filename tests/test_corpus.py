@@ -219,3 +219,23 @@ def test_style_ambiguity_floor_grows_with_the_spread_of_styles(tmp_path):
     assert 0.0 <= same < 0.35 and wide > 3 * same + 0.3
     with pytest.raises(ValueError, match="no unaugmented 'val' clips"):
         style_ambiguity(SAMPLE, "val")
+
+
+@needs_tts
+def test_a_continuous_take_moves_the_head_on_across_its_sentences():
+    """One recording of several sentences, its head made over the whole of it: no cut where one
+    sentence ends and the next begins (the corpus' clips each start their own wander)."""
+    from difface_usd.corpus.motion import FPS
+    from difface_usd.corpus.style import SpeakingStyle
+    from difface_usd.corpus.takes import continuous_take
+    from difface_usd.corpus.tts import Voice
+
+    take = continuous_take(Voice("flite", "slt"), SpeakingStyle(head_amplitude=1.2), seconds=6.0, seed=1)
+    assert take.seconds >= 6.0 and take.sentences >= 2
+    assert len(take.audio) / 16000 == pytest.approx(take.seconds, abs=1.5 / FPS)
+    assert take.weights.shape == (len(take.head), len(ARKIT_NAMES)) and np.isfinite(take.head).all()
+    steps = np.degrees(np.abs(np.diff(take.head, axis=0))).max()
+    assert steps < 3.0             # degrees a frame (band-limited to 4 Hz); two sentences' own wanders jump more
+    assert np.degrees(take.head).std(axis=0).min() > 0.1
+    again = continuous_take(Voice("flite", "slt"), SpeakingStyle(head_amplitude=1.2), seconds=6.0, seed=1)
+    np.testing.assert_array_equal(again.head, take.head)
