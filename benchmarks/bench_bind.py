@@ -5,7 +5,9 @@ bundled demo line at DDIM-10: a moving face, since the transfer skips what rests
     .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k] [--process]
 
 ``--process`` also runs `difface process` on the demo line for each size (DDPM-500, 30 tcps) and
-prints its time and what the fold guard did.
+prints its time, how much of it the transfer and the fold guard took (``transferSeconds``,
+``foldGuardSeconds``: every call inside that run, timed; ``restSeconds``: the rest, the share
+issue 9 measures against), and what the fold guard did.
 """
 from __future__ import annotations
 
@@ -24,11 +26,36 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 SIZES = {"10k": (0.4, 1), "100k": (0.6, 3)}
 
 
+class _Timed:
+    """Sums the time spent in a method while active (the process run's transfer and guard calls)."""
+
+    def __init__(self, owner, name: str):
+        self.owner, self.name, self.seconds = owner, name, 0.0
+        self.original = getattr(owner, name)
+
+    def __enter__(self):
+        def timed(*args, **kwargs):
+            started = time.perf_counter()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - started
+        setattr(self.owner, self.name, timed)
+        return self
+
+    def __exit__(self, *exc):
+        setattr(self.owner, self.name, self.original)
+
+
 def process_demo(character, folder: Path) -> dict:
     """``difface process`` of the demo line (model defaults, 30 tcps, 6 s) on ``character``, bound
-    through USD as `difface bind` does: its time and what the fold guard did (the result's provenance)."""
+    through USD as `difface bind` does: its time, the transfer's and fold guard's part of it, and
+    what the fold guard did (the result's provenance)."""
     import difface_usd
     from pxr import Sdf
+
+    from difface_usd.characters.binding import Binding
+    from difface_usd.characters.folds import FoldGuard
 
     from difface_usd.pipeline import process_stage
     from difface_usd.stage.binding import bind_prim
@@ -38,12 +65,16 @@ def process_demo(character, folder: Path) -> dict:
     audio = Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
     _, layer = bind_prim(write_character_asset(folder / "asset.usda", character), MESH)
     shot = write_shot(folder / "shot.usda", layer, audio=str(audio), tcps=30.0, duration=6.0)
-    started = time.perf_counter()
-    summary = process_stage(shot, attach=True, force=True, seed=0)
-    seconds = time.perf_counter() - started
+    with _Timed(Binding, "transfer") as transfer, _Timed(FoldGuard, "apply") as guarding:
+        started = time.perf_counter()
+        summary = process_stage(shot, attach=True, force=True, seed=0)
+        seconds = time.perf_counter() - started
     record = Sdf.Layer.FindOrOpen(summary.output).customLayerData["difface"]["targets"]
     guard = dict(next(iter(record.values()))["binding"]["foldGuard"])
-    return {"processSeconds": round(seconds, 2), "guardedFrames": len(guard["frames"]),
+    rest = seconds - transfer.seconds - guarding.seconds
+    return {"processSeconds": round(seconds, 2), "transferSeconds": round(transfer.seconds, 2),
+            "foldGuardSeconds": round(guarding.seconds, 2), "restSeconds": round(rest, 2),
+            "transferShare": round(transfer.seconds / rest, 3), "guardedFrames": len(guard["frames"]),
             "unresolvedFrames": len(guard["unresolved"]), "maxGuardChange": round(float(guard["maxChange"]), 5)}
 
 
