@@ -17,7 +17,7 @@ from difface_usd.characters.template import template_hash
 from difface_usd.errors import TopologyError
 from difface_usd.polygons import fan_triangles
 from difface_usd.stage.constraints import pasted_frames
-from difface_usd.stage.rotation import in_axes, nearest_rotation
+from difface_usd.stage.rotation import in_axes, model_to_head_axes
 
 KEY_BLEND_SECONDS = 0.2     # how far a keyframe's transfer residual is spread on either side
 
@@ -45,15 +45,7 @@ def attach_bindings(stage, plans) -> None:
         if not head_prim.GetAttribute(names.PIVOT).HasAuthoredValue():
             pivot = relative.Transform(tuple(float(v) for v in plan.binding.pivot))
             head.pivot = np.asarray(pivot, dtype=np.float32)
-        plan.head_axes = head_axes(np.asarray(relative, np.float64)[:3, :3], plan.binding.similarity.rotation)
-
-
-def head_axes(mesh_to_head: np.ndarray, character_to_template: np.ndarray) -> np.ndarray:
-    """[3, 3] the turn from the model's axes (x nod, y turn, z tilt; Y up, +Z forward) into a bound
-    character's head prim: a Z-up character's turn is about its own Z. ``mesh_to_head``: the linear
-    part of the mesh-to-head transform, USD row vectors (``p @ M``; scale and shear are removed);
-    ``character_to_template``: the binding's rotation (column vectors)."""
-    return nearest_rotation(np.asarray(mesh_to_head, np.float64).T) @ np.asarray(character_to_template, np.float64).T
+        plan.head_axes = model_to_head_axes(np.asarray(relative)[:3, :3], plan.binding.similarity.rotation)
 
 
 def head_to_stage(plan, head: np.ndarray) -> np.ndarray:

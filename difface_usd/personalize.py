@@ -192,6 +192,7 @@ def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> Pe
 
     ``progress`` is ``train``'s callback: called with an ``engine.training.TrainStep`` per step."""
     from difface_usd.engine.api import load_models
+    from difface_usd.engine.checkpoints import PARTS
     from difface_usd.evaluation import default_regions
     from difface_usd.stage.take import read_take
 
@@ -213,7 +214,7 @@ def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> Pe
     out.mkdir(parents=True, exist_ok=True)
     val_loss = {part: _fine_tune(part, base, train_clips=train_clips, val_clips=val_clips, out=out, req=req,
                                  progress=progress) for part in parts}
-    for part in ("face", "head"):
+    for part in PARTS:
         if part not in parts:
             _copy_part(base, part, out)
 

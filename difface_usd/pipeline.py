@@ -43,7 +43,7 @@ class Plan:
     head: PartPlan | None = None
     skel: SkelPlan | None = None          # blendshape output (difface:output), None = points only
     binding: object | None = None     # difface_usd.characters.Binding of a bound character mesh
-    head_axes: np.ndarray | None = None   # [3, 3] model axes -> a bound character's head prim (bound.head_axes)
+    head_axes: np.ndarray | None = None   # [3, 3] model axes -> a bound character's head prim (rotation.model_to_head_axes)
 
 
 @dataclass

@@ -358,9 +358,10 @@ def test_a_bound_character_turns_its_head_about_its_own_axes(bound, tmp_path):
 def test_head_axes_round_trip_and_a_mirror_keeps_rotations_proper():
     from types import SimpleNamespace
 
-    from difface_usd.bound import head_axes, head_to_engine, head_to_stage
+    from difface_usd.bound import head_to_engine, head_to_stage
+    from difface_usd.stage.rotation import model_to_head_axes
 
-    plan = SimpleNamespace(head_axes=head_axes(np.diag([-2.0, 2.0, 2.0]), np.eye(3)))   # a scaled, mirrored head
+    plan = SimpleNamespace(head_axes=model_to_head_axes(np.diag([-2.0, 2.0, 2.0]), np.eye(3)))   # scaled, mirrored
     rotvec = np.array([[0.1, -0.2, 0.05]])
     on_stage = head_to_stage(plan, rotvec)
     np.testing.assert_allclose(on_stage, [[0.1, 0.2, -0.05]])            # R' = M R M^T for M = diag(-1, 1, 1)

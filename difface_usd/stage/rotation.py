@@ -44,6 +44,15 @@ def nearest_rotation(linear: np.ndarray) -> np.ndarray:
     return u @ vt
 
 
+def model_to_head_axes(mesh_to_head: np.ndarray, mesh_to_model: np.ndarray) -> np.ndarray:
+    """[3, 3] the turn from the model's axes (x nod, y turn, z tilt; Y up, +Z forward) into a head
+    prim's: a Z-up character's turn is about its own Z. ``mesh_to_head``: the linear part of the
+    mesh-to-head transform, USD row vectors (``p @ M``; scale and shear are removed);
+    ``mesh_to_model``: the mesh's axes in the model's (column vectors; a binding's rotation, or
+    identity for the model's own topology). Its transpose turns the head's axes into the model's."""
+    return nearest_rotation(np.asarray(mesh_to_head, np.float64).T) @ np.asarray(mesh_to_model, np.float64).T
+
+
 def in_axes(rotvec: np.ndarray, axes: np.ndarray) -> np.ndarray:
     """Rotation vectors ``[..., 3]`` re-expressed in other axes: ``axes`` [3, 3] (orthogonal, column
     vectors) maps the vectors' frame into the new one. A rotation vector is a pseudovector, so a

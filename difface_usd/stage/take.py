@@ -18,8 +18,8 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdMedia
 from difface_usd.errors import AudioError, StageError, TopologyError
 from difface_usd.stage import names
 from difface_usd.stage.audio import ShotAudio, read_shot_audio, spatial_audio
-from difface_usd.stage.rotation import (axis_angle_to_quat, in_axes, matrix_to_axis_angle, nearest_rotation,
-                                        quat_to_axis_angle)
+from difface_usd.stage.rotation import (axis_angle_to_quat, in_axes, matrix_to_axis_angle, model_to_head_axes,
+                                        nearest_rotation, quat_to_axis_angle)
 from difface_usd.stage.stage_io import open_stage
 from difface_usd.stage.timing import resample_frames, resample_rotations
 from difface_usd.topology import MAX_STRETCH, neighbour_stretch
@@ -108,8 +108,7 @@ def head_motion(mesh: Usd.Prim, times, *, to_model_axes: np.ndarray, where: str)
     xformable = UsdGeom.Xformable(head)
     cache = UsdGeom.XformCache(Usd.TimeCode.Default())
     mesh_in_head, _ = cache.ComputeRelativeTransform(mesh, head)
-    mesh_to_head = nearest_rotation(np.asarray(mesh_in_head)[:3, :3].T)        # column vectors
-    axes = np.asarray(to_model_axes, np.float64) @ mesh_to_head.T             # head -> model
+    head_to_model = model_to_head_axes(np.asarray(mesh_in_head)[:3, :3], to_model_axes).T
     local = np.stack([np.asarray(xformable.GetLocalTransformation(Usd.TimeCode(t)))[:3, :3].T for t in times])
     if not np.isfinite(local).all():
         raise StageError(f"{where}: the head {head.GetPath()} has NaN or infinite transforms")
@@ -117,7 +116,7 @@ def head_motion(mesh: Usd.Prim, times, *, to_model_axes: np.ndarray, where: str)
     if (np.linalg.det(turns) < 0).any():
         raise StageError(f"{where}: the head {head.GetPath()} mirrors (negative scale); mirror a parent prim instead")
     rotations = matrix_to_axis_angle(turns)
-    return in_axes(rotations, axes), str(head.GetPath())
+    return in_axes(rotations, head_to_model), str(head.GetPath())
 
 
 def _to_model(mesh: Usd.Prim, points: np.ndarray, template: np.ndarray, where: str):
