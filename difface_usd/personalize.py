@@ -85,6 +85,8 @@ def _check_out(out: Path, style: str | None) -> None:
     when the face is fine-tuned)."""
     if out.exists() and not out.is_dir():
         raise OutputError(f"{out}: exists and is not a folder")
+    if not out.parent.is_dir():
+        raise OutputError(f"{out}: folder {out.parent} does not exist")
     from difface_usd.engine.checkpoints import PARTS
     resumable = any((out / f"{part}.train_state.safetensors").is_file() for part in PARTS)
     if out.is_dir() and any(out.iterdir()) and not resumable:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import soundfile as sf
 from click.testing import CliRunner
-from pxr import Usd, UsdGeom
+from pxr import Gf, Usd, UsdGeom
 
 from difface_cli.main import cli
 from difface_usd.errors import AudioError, OutputError, StageError, TopologyError
@@ -65,6 +65,9 @@ def test_resume_and_json(tmp_path, tiny_model):
     assert summary["steps"] == 6 and json.loads((out / "face.json").read_text())["training"]["completed_steps"] == 6
     with pytest.raises(OutputError, match="another style"):
         personalize(PersonalizeRequest([str(take)], str(out), name="someone_else", steps=6, base=str(tiny_model)))
+    with pytest.raises(OutputError, match="does not exist"):
+        personalize(PersonalizeRequest([str(take)], str(tmp_path / "missing" / "m"), steps=2, base=str(tiny_model)))
+    assert not (tmp_path / "missing").exists()
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "notes.txt").write_text("mine")
     with pytest.raises(OutputError, match="not empty"):
@@ -141,6 +144,11 @@ def test_a_take_reads_its_head_motion_in_the_models_axes(tmp_path):
     turned = read_take(tmp_path / "zup.usda", template=template, fps=30.0).head
     head_to_model = np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]])     # the head's +Z is the mesh's up
     np.testing.assert_allclose(turned, _head_track(4.0) @ head_to_model.T, atol=1e-5)
+    broken = Usd.Stage.Open(str(take))              # a NaN quaternion: Gf would compose it as no turn
+    broken.GetPrimAtPath("/Take").GetAttribute("xformOp:orient").Set(Gf.Quatf(float("nan"), 0, 0, 0), 5.0)
+    broken.GetRootLayer().Export(str(tmp_path / "nan_head.usda"))
+    with pytest.raises(StageError, match="xformOp:orient at time 5 holds NaN"):
+        read_take(tmp_path / "nan_head.usda", template=template, fps=30.0)
     static = Usd.Stage.Open(str(take))
     static.GetPrimAtPath("/Take").GetAttribute("xformOp:orient").Clear()
     static.GetRootLayer().Export(str(tmp_path / "still.usda"))

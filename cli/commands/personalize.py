@@ -30,7 +30,8 @@ def command(takes, prim, out, name, steps, mode, parts, base, seed, as_json):
 
     request = PersonalizeRequest(takes=list(takes), out=out, prim=prim, name=name, steps=steps, mode=mode,
                                  base=base, seed=seed, parts=tuple(parts) or None)
-    with _train_bar(not as_json, f"face ({name})") as progress:   # difface train's bar
+    first = "head" if tuple(parts) == ("head",) else f"face ({name})"
+    with _train_bar(not as_json, first) as progress:   # difface train's bar
         summary = personalize(request, progress=progress)
     if as_json:
         click.echo(json.dumps(summary.as_dict(), indent=2, sort_keys=True))

@@ -109,14 +109,24 @@ def head_motion(mesh: Usd.Prim, times, *, to_model_axes: np.ndarray, where: str)
     cache = UsdGeom.XformCache(Usd.TimeCode.Default())
     mesh_in_head, _ = cache.ComputeRelativeTransform(mesh, head)
     head_to_model = model_to_head_axes(np.asarray(mesh_in_head)[:3, :3], to_model_axes).T
+    _check_finite_ops(xformable, times, f"{where}: the head {head.GetPath()}")
     local = np.stack([np.asarray(xformable.GetLocalTransformation(Usd.TimeCode(t)))[:3, :3].T for t in times])
-    if not np.isfinite(local).all():
-        raise StageError(f"{where}: the head {head.GetPath()} has NaN or infinite transforms")
     turns = np.stack([nearest_rotation(m) for m in local])
     if (np.linalg.det(turns) < 0).any():
         raise StageError(f"{where}: the head {head.GetPath()} mirrors (negative scale); mirror a parent prim instead")
     rotations = matrix_to_axis_angle(turns)
     return in_axes(rotations, head_to_model), str(head.GetPath())
+
+
+def _check_finite_ops(xformable: UsdGeom.Xformable, times, what: str) -> None:
+    """Every xform op value at every time finite: Gf turns a NaN quaternion into no rotation
+    without a word, so the composed transform cannot show it."""
+    for op in xformable.GetOrderedXformOps():
+        for t in times:
+            value = op.Get(Usd.TimeCode(t))
+            parts = [value.GetReal(), *value.GetImaginary()] if hasattr(value, "GetReal") else value
+            if value is not None and not np.isfinite(np.asarray(parts, np.float64)).all():
+                raise StageError(f"{what}: {op.GetOpName()} at time {t:g} holds NaN or infinite values")
 
 
 def _to_model(mesh: Usd.Prim, points: np.ndarray, template: np.ndarray, where: str):
