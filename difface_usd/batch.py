@@ -25,20 +25,13 @@ from pathlib import Path
 from typing import Callable
 
 from difface_usd.atomic import write_text
+from difface_usd.cpus import available_cpus, set_point_threads
 from difface_usd.errors import DiffaceError
 
 OVERRIDES = ("model", "samples", "seed", "steps", "sampler", "guidance")
 # Each worker process holds its own models and features (~0.5 GB), so a big node does not get one
 # per core unless asked (--processes).
 MAX_DEFAULT_PROCESSES = 8
-
-
-def available_cpus() -> int:
-    """CPUs this process may run on (its affinity where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:          # macOS, Windows
-        return os.cpu_count() or 1
 
 
 def default_processes() -> int:
@@ -257,6 +250,7 @@ def _process_share(tasks: list[ShotTask], workers: int, threads: int, events) ->
     import torch
 
     torch.set_num_threads(threads)
+    set_point_threads(threads)
     _run_in_threads(tasks, workers=workers, on_done=events.put)
 
 

@@ -366,3 +366,33 @@ def test_head_axes_round_trip_and_a_mirror_keeps_rotations_proper():
     on_stage = head_to_stage(plan, rotvec)
     np.testing.assert_allclose(on_stage, [[0.1, 0.2, -0.05]])            # R' = M R M^T for M = diag(-1, 1, 1)
     np.testing.assert_allclose(head_to_engine(plan, on_stage), rotvec)
+
+
+def test_the_crease_blend_round_trips_through_the_overlay_and_is_checked_on_read(bound, tmp_path):
+    from dataclasses import replace
+
+    from difface_usd.characters.creases import CreaseBlend, crease_band
+    from difface_usd.stage.binding import character_mesh, write_binding_layer
+
+    folder, asset, overlay, summary = bound
+    assert summary["creaseBlendVertices"] == 0
+    stage = Usd.Stage.Open(str(overlay))
+    binding = read_binding(stage.GetPrimAtPath(MESH))
+    assert binding.crease_blend is None
+    triangles = character_mesh(stage.GetPrimAtPath(MESH)).triangles
+    torn = np.asarray(binding.regions["lip_lower_mid"])
+    band, weights = crease_band(rest_mm=binding.similarity.apply(binding.rest) * 1000, triangles=triangles, torn=torn)
+    blended = replace(binding, crease_blend=CreaseBlend.for_binding(binding, triangles, vertices=band, weights=weights))
+    out = write_binding_layer(asset, MESH, blended, tmp_path / "b.usda")
+    assert Sdf.Layer.FindOrOpen(str(out)).customLayerData["difface"]["creaseBlendVertices"] == len(band)
+    written = Usd.Stage.Open(str(out))
+    back = read_binding(written.GetPrimAtPath(MESH))
+    assert back.digest() == blended.digest() != binding.digest()
+    from difface_usd.assets import default_head
+    posed = (default_head().points + 0.6 * default_head().blendshapes["jawOpen"])[None]
+    np.testing.assert_array_equal(back.transfer(posed), blended.transfer(posed))
+    assert not np.array_equal(back.transfer(posed), binding.transfer(posed))
+    layer = Sdf.Layer.FindOrOpen(str(out))
+    layer.GetAttributeAtPath(f"{MESH}.difface:binding:creaseBlendWeights").default = Vt.FloatArray([2.0] * len(band))
+    with pytest.raises(BindingError, match=f"{MESH}: its difface:binding:creaseBlend.* attributes are inconsistent"):
+        read_binding(written.GetPrimAtPath(MESH))

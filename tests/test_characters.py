@@ -307,3 +307,69 @@ def test_torn_points_find_points_bound_across_the_template(stylised):
     torn = torn_points(replace(b, triangles=triangles), c.faces)
     assert lip in torn and set(torn) <= set(np.unique(c.faces[(c.faces == lip).any(axis=1)]))
     assert len(torn_points(b, c.faces, limit=0.0)) > 0.5 * (b.weights > 0).sum()      # every moving edge
+
+
+def _strip(gap_mm: float = 0.2):
+    """A flat sheet in metres (x 0..10 mm, y -5..5 mm, 1 mm rows) whose two halves are joined by a
+    strip ``gap_mm`` wide at y = 0, as a mesh finer than the template is where it smooths over a
+    crease; and the ids of the strip's two rows."""
+    xs = np.arange(11) * 1e-3
+    ys = np.concatenate([np.arange(-5, 0) * 1e-3, [-gap_mm / 2e3, gap_mm / 2e3], np.arange(1, 6) * 1e-3])
+    points = np.array([(x, y, 0.0) for y in ys for x in xs])
+    n = len(xs)
+    faces = []
+    for r in range(len(ys) - 1):
+        for c in range(n - 1):
+            a, b, d, e = r * n + c, r * n + c + 1, (r + 1) * n + c, (r + 1) * n + c + 1
+            faces += [(a, b, e), (a, e, d)]
+    strip = np.flatnonzero(np.abs(points[:, 1]) < gap_mm / 1e3)
+    return points, np.asarray(faces), strip
+
+
+def test_the_crease_blend_moves_a_torn_strip_with_its_neighbours():
+    """The strip's halves are pulled 0.5 mm apart each (the template's crease opening under it):
+    unblended its 0.2 mm edges stretch 6x; blended, the strip moves as one and the opening is
+    shared by the rows around it, within the 3x rule. Outside the band the motion is the bound one,
+    bit for bit; rest stays rest and a shift of the whole sheet stays that shift."""
+    from difface_usd.characters.creases import BAND_MM, CreaseBlend, crease_band
+    from difface_usd.characters.health import TriangleHealth
+
+    points, faces, strip = _strip()
+    band, weights = crease_band(rest_mm=points * 1000, triangles=faces, torn=strip)
+    assert set(strip) <= set(band) and (weights[np.isin(band, strip)] == 1).all()
+    assert np.abs(points[band, 1]).max() <= (BAND_MM + 0.1) / 1000      # within BAND_MM of the strip
+    blend = CreaseBlend(band, weights, 1.0, points * 1000, faces)
+    opening = np.where(points[:, 1:2] > 0, 1.0, -1.0) * np.array([0.0, 0.5e-3, 0.0])
+    moved = np.stack([np.zeros_like(points), opening, np.tile([1e-3, -2e-3, 3e-3], (len(points), 1))], axis=1)
+    blended = moved.astype(np.float32)
+    blend.apply(blended)
+    outside = ~np.isin(np.arange(len(points)), band)
+    np.testing.assert_array_equal(blended[outside], moved.astype(np.float32)[outside])
+    np.testing.assert_array_equal(blended[:, 0], 0.0)
+    np.testing.assert_allclose(blended[:, 2], moved[:, 2], atol=1e-9)
+    health = TriangleHealth(points, faces)
+    before = health.measure((points + moved[:, 1])[None])[1].max()
+    after = health.measure((points + blended[:, 1])[None])[1].max()
+    assert before > 5.5 and after < 3.0
+    lower, upper = strip[points[strip, 1] < 0], strip[points[strip, 1] > 0]       # same x order
+    opened = blended[upper, 1, 1] - blended[lower, 1, 1]
+    assert np.abs(opened).max() < 0.1e-3        # the strip opens under 0.1 mm where its halves part 1 mm
+
+
+def test_bind_blends_the_points_it_finds_torn(small, monkeypatch):
+    """``bind`` gives a binding a crease blend around its torn points, in its digest; the test
+    characters have none."""
+    from difface_usd.characters import binding as binding_module
+
+    c, b = small
+    assert b.crease_blend is None
+    torn = np.flatnonzero(np.isin(np.arange(len(c.points)), b.regions["lip_lower_mid"]))
+    monkeypatch.setattr(binding_module, "torn_points", lambda binding, triangles: torn)
+    blended = bind(_mesh(c.name, c.points, c.faces))
+    assert blended.crease_blend and set(torn) <= set(blended.crease_blend.vertices)
+    assert blended.digest() != b.digest()
+    posed = np.stack([default_head().points, _pose(jawOpen=0.6)])
+    plain, moved = b.transfer(posed), blended.transfer(posed)
+    np.testing.assert_array_equal(moved[0], c.points)
+    changed = np.flatnonzero(np.abs(moved[1] - plain[1]).max(axis=1) > 0)
+    assert len(changed) and set(changed) <= set(blended.crease_blend.vertices)

@@ -32,6 +32,7 @@ def command(asset, prim, landmarks, out, as_json):
               "moving": int((binding.weights > 0).sum()),
               "blinkRepairVertices": len(binding.blink_repair.vertices) if binding.blink_repair else 0,
               "tornPoints": len(torn_points_of(asset, prim, binding)),
+              "creaseBlendVertices": len(binding.crease_blend.vertices) if binding.crease_blend else 0,
               "seconds": round(time.perf_counter() - started, 3)}
     if as_json:
         click.echo(json.dumps(report, indent=2, sort_keys=True))
@@ -45,7 +46,7 @@ def command(asset, prim, landmarks, out, as_json):
         click.echo(f"  blink repair: {report['blinkRepairVertices']} points around the eyes keep their triangles "
                    f"from folding as the lids close")
     if report["tornPoints"]:
-        click.echo(f"  warning: {report['tornPoints']} points are bound across a fold of the template (the mesh is "
-                   "finer there): their triangles fold as the mouth moves, and `difface process` unfolds them "
-                   "frame by frame, which costs time (docs/characters.md, Limits)")
+        click.echo(f"  crease blend: {report['tornPoints']} points are bound across a fold of the template (the mesh "
+                   f"is finer there); {report['creaseBlendVertices']} points around them move with their neighbours, "
+                   "so the strip does not tear as the mouth opens (docs/characters.md)")
     click.echo(f"  reference {path.name} in shots instead of the asset, then `difface process SHOT`")

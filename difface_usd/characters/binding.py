@@ -21,12 +21,14 @@ import trimesh
 from difface_usd.assets.healing import healed_blinks
 from difface_usd.characters.alignment import Similarity, auto_align, landmark_align, refine
 from difface_usd.characters.blinks import BlinkRepair, solve_blink_repair
+from difface_usd.characters.creases import CreaseBlend, crease_band
 from difface_usd.characters.fit import fit_template
 from difface_usd.characters.health import unique_edges
 from difface_usd.characters.mesh import CharacterMesh
 from difface_usd.characters.regions import component_labels, derive_regions, main_component_mask
 from difface_usd.characters.template import Template, default_template
 from difface_usd.characters.vectors import cross
+from difface_usd.cpus import map_chunks
 from difface_usd.errors import BindingError
 
 NOT_A_HEAD = 0.006          # m: 75th-percentile distance of the rigidly aligned face skin beyond this: no head
@@ -68,6 +70,7 @@ class Binding:
     regions: dict[str, np.ndarray] = field(default_factory=dict)
     residuals_mm: dict[str, float] = field(default_factory=dict)
     blink_repair: BlinkRepair | None = None   # the character's own eye corners (characters.blinks)
+    crease_blend: CreaseBlend | None = None   # points bound across a fold of the template (characters.creases)
 
     @property
     def vertex_count(self) -> int:
@@ -81,6 +84,9 @@ class Binding:
             h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
         if self.blink_repair:
             for a in (self.blink_repair.vertices, self.blink_repair.changes, self.blink_repair.knots):
+                h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+        if self.crease_blend:
+            for a in (self.crease_blend.vertices, self.crease_blend.weights, [self.crease_blend.strength]):
                 h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
         return h.hexdigest()
 
@@ -174,31 +180,42 @@ class Binding:
                                f"got {list(x.shape)}")
         lead = x.shape[:-2]
         flat = x.reshape(-1, *self.template_points.shape)
-        corners, average, operator = self._operator
-        template = self.template_points.astype(np.float32)
-        rest_frames = _orthonormal_frames(template[:, None], corners)[:, 0]    # [T, 3, 3]
-        to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         out = np.empty((len(flat), self.vertex_count, 3), np.float32)
-        vt, nt = len(template), average.shape[0]
-        rest, weights = self.rest.astype(np.float32)[:, None], self.weights.astype(np.float32)[:, None, None]
         chunk = max(MIN_CHUNK_FRAMES, CHUNK_POINTS // self.vertex_count)
-        for start in range(0, len(flat), chunk):
-            d = (flat[start:start + chunk] - self.template_points).astype(np.float32).transpose(1, 0, 2)  # [Vt, C, 3]
-            c = d.shape[1]
-            live = np.flatnonzero((d != 0).any(axis=(1, 2))[corners].any(axis=0))   # the others do not turn
-            frames = rest_frames[live]
-            change = _orthonormal_frames(template[:, None] + d, corners[:, live]) - frames[:, None]   # [L, C, 3, 3]
-            turn = change[..., 0, None] * frames[:, None, None, :, 0]                            # F'F^T - I
-            for k in (1, 2):
-                turn += change[..., k, None] * frames[:, None, None, :, k]
-            turn = (average[:, live] @ turn.reshape(len(live), 9 * c)).reshape(nt, c, 3, 3)
-            turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
-            rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
-            moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
-            out[start:start + c] = (rest + weights * moved).transpose(1, 0, 2)
+        map_chunks(lambda start, stop: self._transfer_chunk(flat[start:stop], out[start:stop]), len(flat), chunk)
         if repaired and self.blink_repair:
             self.blink_repair.apply(out, flat, self.template_points)
         return out.reshape(*lead, self.vertex_count, 3)
+
+    @functools.cached_property
+    def _rest_frames(self) -> np.ndarray:
+        """[T, 3, 3] orthonormal frames of the template triangles ``_operator`` reads, at rest."""
+        corners = self._operator[0]
+        return _orthonormal_frames(self.template_points.astype(np.float32)[:, None], corners)[:, 0]
+
+    def _transfer_chunk(self, flat: np.ndarray, out: np.ndarray) -> None:
+        """``transfer`` of template frames ``flat [C, Vt, 3]`` into ``out [C, Vc, 3]`` (no repair)."""
+        corners, average, operator = self._operator
+        template = self.template_points.astype(np.float32)
+        to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
+        vt, nt = len(template), average.shape[0]
+        d = (flat - self.template_points).astype(np.float32).transpose(1, 0, 2)              # [Vt, C, 3]
+        c = d.shape[1]
+        live = np.flatnonzero((d != 0).any(axis=(1, 2))[corners].any(axis=0))   # the others do not turn
+        frames = self._rest_frames[live]
+        change = _orthonormal_frames(template[:, None] + d, corners[:, live]) - frames[:, None]   # [L, C, 3, 3]
+        turn = change[..., 0, None] * frames[:, None, None, :, 0]                            # F'F^T - I
+        for k in (1, 2):
+            turn += change[..., k, None] * frames[:, None, None, :, k]
+        turn = (average[:, live] @ turn.reshape(len(live), 9 * c)).reshape(nt, c, 3, 3)
+        turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
+        rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
+        moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
+        moved *= self.weights.astype(np.float32)[:, None, None]
+        if self.crease_blend:
+            self.crease_blend.apply(moved)
+        out[...] = moved.transpose(1, 0, 2)       # in place: a 100k-point chunk's temporaries cost more than its product
+        out += self.rest.astype(np.float32)
 
     def to_template(self, character_points: np.ndarray) -> np.ndarray:
         """Character points ``[..., Vc, 3]`` -> template points ``[..., Vt, 3]`` whose transfer
@@ -373,6 +390,12 @@ def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
                       similarity=similarity, rest=mesh.points, inverse_vertices=inverse_vertices,
                       inverse_weights=inverse_weights, mesh_hash=mesh.hash, template_hash=template.hash,
                       pivot=pivot, regions=regions, residuals_mm=residuals)
+    torn = torn_points(binding, mesh.triangles)
+    if len(torn):
+        band, band_weights = crease_band(rest_mm=similarity.apply(mesh.points) * 1000.0, triangles=mesh.triangles,
+                                         torn=torn)
+        binding = replace(binding, crease_blend=CreaseBlend.for_binding(binding, mesh.triangles, vertices=band,
+                                                                        weights=band_weights))
     if not healed_blinks().applies_to(template.points):
         return binding          # the repair follows the shipped head's healed blinks
     repair = solve_blink_repair(rest=mesh.points, triangles=mesh.triangles,
@@ -389,8 +412,8 @@ def torn_points(binding: Binding, triangles: np.ndarray, *, limit: float = TORN)
     """Ids of the character points on an edge whose ends, carried by the template points below
     them, move apart by more than ``limit`` times the edge's length at the shipped head's jaw and mouth
     poses: points bound across a fold of the template (a mesh finer than the template, smoothing
-    over it). Their triangles fold as the mouth moves, and the fold guard (``characters.folds``)
-    unfolds them frame by frame at process time. Empty for a binding to another template."""
+    over it). Their triangles would fold as the mouth moves; ``bind`` blends their motion with their
+    neighbours' (``characters.creases``). Empty for a binding to another template."""
     from difface_usd.assets import default_head
 
     if binding.template_hash != default_template().hash:

@@ -10,11 +10,14 @@ solve it.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
 from difface_usd.characters.vectors import cross
+from difface_usd.cpus import map_chunks
 
 LIMIT = 2.7                 # edge ratio the solve keeps within [1/LIMIT, LIMIT] (the rule is 3)
 MIN_AREA = 0.2              # oriented area / rest area the solve keeps above (the rule is 0)
@@ -22,6 +25,7 @@ PENALTIES = (1e3, 1e4)
 MAX_ITERATIONS = 60
 ACTIVATIONS = 2             # solves per penalty weight while new terms come near the rule
 
+MEASURE_CHUNK = 16          # frames a measuring thread takes at once
 ACTIVE_AREA, ACTIVE_LIMIT = 0.4, 2.3      # a (pose, triangle or edge) term is evaluated once it comes this near the rule
 
 
@@ -165,26 +169,55 @@ class TriangleHealth:
         worse), both [N, T], for ``frames`` [N, V, 3].
 
         Component by component in the frames' own precision (float32 frames stay float32), with
-        ``take`` gathers and squared lengths: the fold guard measures every frame of every shot, and
-        this is 6x faster than a gather of [T, 3] rows (measured on a 17k-triangle character)."""
-        t = [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)]
+        ``take`` gathers, squared lengths and operations in place: the fold guard measures every
+        frame of every shot (a gather of [T, 3] rows is 6x slower, measured on a 17k-triangle
+        character). Frames are measured in ``cpus.point_threads()`` threads, each frame alone."""
         dtype = np.result_type(np.asarray(frames[:0]).dtype, np.float32)
-        n0, area0 = self.normal0.T.astype(dtype), self.area0.astype(dtype)
-        inverse = (1.0 / self.length0 ** 2).T.astype(dtype)
         ratio = np.empty((len(frames), len(self.triangles)), dtype)
         factor = np.empty_like(ratio)
-        for n, frame in enumerate(frames):
-            q = np.asarray(frame, dtype).T                                    # [3, V]
-            a, b, c = (q.take(k, axis=1) for k in t)
-            u, v = b - a, c - a
-            ratio[n] = ((u[1] * v[2] - u[2] * v[1]) * n0[0] + (u[2] * v[0] - u[0] * v[2]) * n0[1]
-                        + (u[0] * v[1] - u[1] * v[0]) * n0[2]) / area0
-            w = c - b
-            changes = [(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) * inverse[k] for k, e in enumerate((u, w, v))]
-            longest = np.maximum(np.maximum(changes[0], changes[1]), changes[2])
-            shortest = np.minimum(np.minimum(changes[0], changes[1]), changes[2])
-            factor[n] = np.sqrt(np.maximum(longest, 1.0 / np.maximum(shortest, 1e-30)))
+
+        def chunk(start: int, stop: int) -> None:
+            for n in range(start, stop):
+                self._measure_frame(np.asarray(frames[n], dtype), ratio[n], factor[n])
+        map_chunks(chunk, len(frames), MEASURE_CHUNK)
         return ratio, factor
+
+    @functools.cache
+    def _constants(self, dtype: np.dtype) -> dict:
+        """What every frame's measure reads, in the frames' precision."""
+        return {"corners": [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)],
+                "normal": self.normal0.T.astype(dtype), "area": self.area0.astype(dtype),
+                "inverse": (1.0 / self.length0 ** 2).T.astype(dtype)}
+
+    def _measure_frame(self, frame: np.ndarray, ratio: np.ndarray, factor: np.ndarray) -> None:
+        """One frame [V, 3] into its rows ``ratio`` and ``factor`` [T] (their dtype)."""
+        k = self._constants(ratio.dtype)
+        n0, area0, inverse = k["normal"], k["area"], k["inverse"]
+        q = np.ascontiguousarray(frame.T)                                         # [3, V]
+        a, b, c = (q.take(t, axis=1) for t in k["corners"])
+        w = c - b
+        b -= a
+        c -= a
+        u, v = b, c
+        np.multiply(u[1] * v[2] - u[2] * v[1], n0[0], out=ratio)
+        ratio += (u[2] * v[0] - u[0] * v[2]) * n0[1]
+        ratio += (u[0] * v[1] - u[1] * v[0]) * n0[2]
+        ratio /= area0
+        longest = shortest = None
+        for e, inv in ((u, inverse[0]), (w, inverse[1]), (v, inverse[2])):
+            change = e[0] * e[0]
+            change += e[1] * e[1]
+            change += e[2] * e[2]
+            change *= inv
+            if longest is None:
+                longest, shortest = change, change.copy()
+            else:
+                np.maximum(longest, change, out=longest)
+                np.minimum(shortest, change, out=shortest)
+        np.maximum(shortest, 1e-30, out=shortest)
+        np.divide(1.0, shortest, out=shortest)
+        np.maximum(longest, shortest, out=factor)
+        np.sqrt(factor, out=factor)
 
     def breaking(self, frames: np.ndarray, *, area: float = 0.0, limit: float = 3.0) -> np.ndarray:
         """[N, T] bool: which triangles break the rule at each of ``frames`` [N, V, 3]."""

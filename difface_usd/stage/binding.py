@@ -8,6 +8,7 @@ asset: the overlay then sublayers the asset (``wrap=True``) so it stands for the
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 from difface_usd.characters.alignment import Similarity
 from difface_usd.characters.binding import Binding
 from difface_usd.characters.blinks import BlinkRepair
+from difface_usd.characters.creases import CreaseBlend
 from difface_usd.characters.mesh import CharacterMesh, mesh_hash
 from difface_usd.characters.template import default_template
 from difface_usd.errors import BindingError, StageError
@@ -82,6 +84,12 @@ def author_binding(prim: Usd.Prim, binding: Binding) -> None:
     _set(prim, "blinkRepairVertices", V.IntArray, Vt.IntArray.FromNumpy(repair.vertices.astype(np.int32)))
     _set(prim, "blinkRepairChanges", V.Vector3fArray,
          Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(repair.changes, np.float32).reshape(-1, 3)))
+    blend = binding.crease_blend
+    _set(prim, "creaseBlendVertices", V.IntArray,
+         Vt.IntArray.FromNumpy(np.zeros(0, np.int32) if blend is None else blend.vertices.astype(np.int32)))
+    _set(prim, "creaseBlendWeights", V.FloatArray,
+         Vt.FloatArray.FromNumpy(np.zeros(0, np.float32) if blend is None else blend.weights.astype(np.float32)))
+    _set(prim, "creaseBlendStrength", V.Float, 0.0 if blend is None else float(blend.strength))
 
 
 def _blink_repair(prim: Usd.Prim, n_vertices: int) -> BlinkRepair | None:
@@ -99,6 +107,26 @@ def _blink_repair(prim: Usd.Prim, n_vertices: int) -> BlinkRepair | None:
         raise BindingError(f"{prim.GetPath()}: its {attr_name('blinkRepair')}* attributes are inconsistent "
                            f"(knots, vertex ids in 0..{n_vertices - 1}, {shape} finite changes); run difface bind again")
     return BlinkRepair(vertices, changes.reshape(shape), knots)
+
+
+def _crease_blend(prim: Usd.Prim, mesh: CharacterMesh, binding: Binding) -> CreaseBlend | None:
+    """The stored crease blend of ``binding``'s mesh, checked; None where there is none (or the
+    binding was written before it existed)."""
+    if prim.GetAttribute(attr_name("creaseBlendVertices")).Get() is None:
+        return None
+    vertices = _array(prim, "creaseBlendVertices").astype(np.int64)
+    weights = _array(prim, "creaseBlendWeights").astype(np.float64)
+    strength = prim.GetAttribute(attr_name("creaseBlendStrength")).Get()
+    if len(vertices) == 0 and len(weights) == 0:
+        return None
+    if (len(vertices) != len(weights) or not (0 <= vertices.min() and vertices.max() < mesh.n_vertices)
+            or (np.diff(vertices) <= 0).any() or not (np.isfinite(weights).all() and (weights > 0).all()
+                                                     and (weights <= 1).all())
+            or strength is None or not (np.isfinite(strength) and strength > 0)):
+        raise BindingError(f"{prim.GetPath()}: its {attr_name('creaseBlend')}* attributes are inconsistent "
+                           f"(ascending vertex ids in 0..{mesh.n_vertices - 1}, one weight in (0, 1] each, a "
+                           "positive strength); run difface bind again")
+    return CreaseBlend.for_binding(binding, mesh.triangles, vertices=vertices, weights=weights, strength=float(strength))
 
 
 def default_binding_path(asset: str | os.PathLike) -> Path:
@@ -123,9 +151,10 @@ def write_binding_layer(asset: str | os.PathLike, prim_path: str, binding: Bindi
     if source.HasDefaultPrim():
         layer.defaultPrim = source.defaultPrim
     repaired = len(binding.blink_repair.vertices) if binding.blink_repair else 0
+    blended = len(binding.crease_blend.vertices) if binding.crease_blend else 0
     layer.customLayerData = {"difface": {"binding": str(prim_path), "vertexCount": binding.vertex_count,
                                          "meshHash": binding.mesh_hash, "residualsMm": binding.residuals_mm,
-                                         "blinkRepairVertices": repaired}}
+                                         "blinkRepairVertices": repaired, "creaseBlendVertices": blended}}
     stage = Usd.Stage.Open(layer)
     author_binding(stage.OverridePrim(prim_path), binding)
     del stage            # sublayer the asset only now: composing it from an anonymous layer cannot resolve it
@@ -171,11 +200,13 @@ def read_binding(prim: Usd.Prim) -> Binding | None:
     ids = np.split(_array(prim, "regionIndices").astype(np.int64), np.cumsum(counts)[:-1])
     regions = dict(zip([str(n) for n in get("regionNames")], ids)) if len(counts) else {}
     residuals = dict(zip([str(n) for n in get("residualNames") or []], [float(v) for v in get("residuals") or []]))
-    return Binding(template_points=template.points, template_faces=template.faces,
-                   similarity=Similarity.from_matrix(np.array(get("transform"))), rest=mesh.points,
-                   mesh_hash=mesh.hash, template_hash=template.hash, pivot=np.asarray(get("pivot"), np.float64),
-                   regions=regions, residuals_mm=residuals, blink_repair=_blink_repair(prim, mesh.n_vertices),
-                   **arrays)
+    binding = Binding(template_points=template.points, template_faces=template.faces,
+                      similarity=Similarity.from_matrix(np.array(get("transform"))), rest=mesh.points,
+                      mesh_hash=mesh.hash, template_hash=template.hash, pivot=np.asarray(get("pivot"), np.float64),
+                      regions=regions, residuals_mm=residuals, blink_repair=_blink_repair(prim, mesh.n_vertices),
+                      **arrays)
+    blend = _crease_blend(prim, mesh, binding)
+    return binding if blend is None else replace(binding, crease_blend=blend)
 
 
 def mesh_regions(prim: Usd.Prim) -> dict[str, np.ndarray]:
