@@ -125,4 +125,5 @@ def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None
     record = {"frames": times[sorted({f for r in runs for f in r.frames})],           # float arrays: double[]
               "unresolved": times[sorted({f for r in runs for f in r.unresolved})],   # in the layer, empty too
               "maxChange": float(np.float32(max(r.max_change for r in runs)))}
-    return np.stack([r.points for r in runs]), record
+    unchanged = all(run.points is sample for run, sample in zip(runs, result))
+    return (result if unchanged else np.stack([r.points for r in runs])), record

@@ -30,6 +30,7 @@ WARM_ITERATIONS = 20    # a run's later frames start from the frame before's cha
                         # (measured on a folding blink: 2.6 -> 1.5 s for 19 frames, every frame unfolded)
 PENALTIES = (1e2, 1e3, 1e4, 1e5)   # raised further than the blink repair's: a frame can come deeply folded
                                    # (110k head, DDPM-500 demo take: area to -12x; 1e3, 1e4 left 2 frames folded)
+TOLERANCE = 1e-6    # L-BFGS-B's ftol for a frame's solve: ends it once it stops moving (110k head, 4 frames: 895 -> 493 steps, the same margins)
 RULE = 3.0          # the rule's edge factor (and no flip)
 SETTINGS = {"rings": RINGS, "rounds": ROUNDS, "minArea": MIN_AREA, "limit": LIMIT,   # in the request hash
             "warmIterations": WARM_ITERATIONS, "penalties": list(PENALTIES)}
@@ -39,7 +40,7 @@ SETTINGS = {"rings": RINGS, "rounds": ROUNDS, "minArea": MIN_AREA, "limit": LIMI
 class Guarded:
     """What the guard did to one sample's frames."""
 
-    points: np.ndarray                # [N, V, 3] the frames, guarded (same dtype as given)
+    points: np.ndarray                # [N, V, 3] the frames, guarded (same dtype; the array given where none changed)
     frames: tuple[int, ...]           # frames it changed
     unresolved: tuple[int, ...]       # frames where a triangle still breaks the rule after it
     max_change: float                 # largest point change, the mesh's units
@@ -72,21 +73,34 @@ class FoldGuard:
     def health(self) -> TriangleHealth:
         return TriangleHealth(self.rest, self.triangles)
 
+    def _moving_in(self, frames: np.ndarray) -> TriangleHealth:
+        """The health of the triangles with a corner off rest in some of ``frames``: the others
+        are at rest in every frame, and rest keeps the rule (the back of the head, a third of the
+        110k head's triangles in a face take, is not measured)."""
+        rest = self.rest.astype(np.asarray(frames[:0]).dtype)
+        off = np.zeros(rest.shape, bool)
+        for frame in frames:
+            off |= frame != rest                   # reduced over the 3 components once, after the frames
+        moved = off.any(axis=1)
+        if moved[self.triangles].any(axis=1).all():
+            return self.health
+        return TriangleHealth(self.rest, self.triangles[moved[self.triangles].any(axis=1)])
+
     def apply(self, frames: np.ndarray, *, fixed=(), ease: float = 0.0) -> Guarded:
         """``frames`` [N, V, 3] with each run of frames inside the margin that breaks the rule
         somewhere guarded; ``fixed``: frame ids left exactly as they are (keyframes, kept frames),
         the change eased out toward them over ``ease`` frames (raised cosine): a key that folds
         is met without a pop, its neighbours following it."""
-        health = self.health
-        ratio, factor = health.measure(frames)
-        near = (ratio < MIN_AREA) | (factor > LIMIT)                       # [N, T]
+        health = self._moving_in(frames)
+        triangles = health.triangles
+        near, breaking = health.scan(frames, area=MIN_AREA, limit=LIMIT, rule=RULE)    # [N, T], [N]
         near[list(fixed)] = False
-        todo = _runs_breaking(near.any(axis=1), ((ratio <= 0.0) | (factor > RULE)).any(axis=1) & near.any(axis=1))
-        out = frames.copy()
+        todo = _runs_breaking(near.any(axis=1), breaking & near.any(axis=1))
         if len(todo) == 0:
-            return Guarded(out, (), (), 0.0)
+            return Guarded(frames, (), (), 0.0)
+        out = frames.copy()
         # one patch for the whole shot: neighbouring frames change the same vertices
-        region = grow_rings(np.unique(self.triangles[near[todo].any(axis=0)]), self.adjacency, RINGS) & self.moving
+        region = grow_rings(np.unique(triangles[near[todo].any(axis=0)]), self.adjacency, RINGS) & self.moving
         pending = todo
         for _ in range(ROUNDS):
             patch, x, previous = np.flatnonzero(region), None, None
@@ -103,7 +117,7 @@ class FoldGuard:
             pending = pending[breaking.any(axis=1)]
             if len(pending) == 0:
                 break
-            region |= grow_rings(np.unique(self.triangles[breaking.any(axis=0)]), self.adjacency, RINGS) & self.moving
+            region |= grow_rings(np.unique(triangles[breaking.any(axis=0)]), self.adjacency, RINGS) & self.moving
         if fixed and ease > 0:
             weight = _eased(len(frames), sorted(fixed), ease)[todo]
             out[todo] = (frames[todo] + weight[:, None, None] * (out[todo].astype(np.float64) - frames[todo])).astype(out.dtype)
@@ -116,9 +130,10 @@ class FoldGuard:
         problem = SmoothChange(rest=self.rest, carried=frame[None], knot_weights=np.ones((1, len(patch), 1)),
                                triangles=self.triangles, patch=patch, anchor=np.ones(len(patch)), scale=self.scale)
         if start is None:
-            x = problem.solve(np.zeros((len(patch), 1, 3)), penalties=PENALTIES)
+            x = problem.solve(np.zeros((len(patch), 1, 3)), penalties=PENALTIES, tolerance=TOLERANCE)
         else:
-            x = problem.solve(start[patch][:, None], penalties=PENALTIES[-1:], iterations=WARM_ITERATIONS)
+            x = problem.solve(start[patch][:, None], penalties=PENALTIES[-1:], iterations=WARM_ITERATIONS,
+                              tolerance=TOLERANCE)
         change = np.zeros_like(frame)
         change[patch] = x[:, 0]
         return change

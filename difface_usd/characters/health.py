@@ -18,11 +18,13 @@ from scipy.optimize import minimize
 
 from difface_usd.characters.vectors import cross
 from difface_usd.cpus import map_chunks
+from difface_usd.polygons import edges_with_counts
 
 LIMIT = 2.7                 # edge ratio the solve keeps within [1/LIMIT, LIMIT] (the rule is 3)
 MIN_AREA = 0.2              # oriented area / rest area the solve keeps above (the rule is 0)
 PENALTIES = (1e3, 1e4)
 MAX_ITERATIONS = 60
+TOLERANCE = 1e-15           # relative energy change that ends a solve early (the bind's solves: run to MAX_ITERATIONS)
 ACTIVATIONS = 2             # solves per penalty weight while new terms come near the rule
 
 MEASURE_CHUNK = 16          # frames a measuring thread takes at once
@@ -42,10 +44,15 @@ class SmoothChange:
                  triangles: np.ndarray, patch: np.ndarray, anchor: np.ndarray, scale: float):
         inside = np.zeros(len(rest), bool)
         inside[patch] = True
-        self.carried, self.patch = carried, patch                             # [S, Vc, 3] unrepaired
+        self.patch = patch
         self.knot_weights = knot_weights                                      # [S, P, J]
         self.faces = triangles[inside[triangles].any(axis=1)]
         f = self.faces
+        # only the points the patch's triangles touch are read: a 110k-point frame is not copied per step
+        used = np.union1d(np.unique(f), patch)
+        self.near = np.full(len(rest), -1)
+        self.near[used] = np.arange(len(used))
+        self.carried = carried[:, used]                                       # [S, U, 3] unrepaired
         self.edges = unique_edges(f)
         at_rest = TriangleHealth(rest, f)
         self.normal0, self.area0 = at_rest.normal0, at_rest.area0
@@ -59,14 +66,15 @@ class SmoothChange:
         self.tri_terms = self.edge_terms = (np.zeros(0, np.int64), np.zeros(0, np.int64))
 
     def positions(self, x: np.ndarray) -> np.ndarray:
-        """[S, Vc, 3] the poses with the change ``x`` added."""
+        """[S, U, 3] the poses with the change ``x`` added, at the points the patch's triangles
+        touch (``near`` maps a mesh point to its row)."""
         out = self.carried.copy()
-        out[:, self.patch] += np.matmul(self.knot_weights.transpose(1, 0, 2), x).transpose(1, 0, 2)
+        out[:, self.near[self.patch]] += np.matmul(self.knot_weights.transpose(1, 0, 2), x).transpose(1, 0, 2)
         return out
 
     def activate(self, x: np.ndarray) -> bool:
         """Add the terms that came near the rule at ``x``; True if any was added."""
-        p, f, e = self.positions(x), self.faces, self.edges
+        p, f, e = self.positions(x), self.near[self.faces], self.near[self.edges]
         ratio = (cross(p[:, f[:, 1]] - p[:, f[:, 0]], p[:, f[:, 2]] - p[:, f[:, 0]]) * self.normal0).sum(-1) / self.area0
         r = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) / self.length0
         added = False
@@ -89,7 +97,8 @@ class SmoothChange:
             ok = local >= 0
             weights = np.zeros((len(verts), self.knot_weights.shape[2]))
             weights[ok] = self.knot_weights[poses[ok], local[ok]]
-            out[name] = (self.carried[poses, verts], weights, np.where(ok, local, 0), _selector(local, len(self.patch)))
+            out[name] = (self.carried[poses, self.near[verts]], weights, np.where(ok, local, 0),
+                         _selector(local, len(self.patch)))
         return out
 
     def prior(self, x: np.ndarray) -> tuple[float, np.ndarray]:
@@ -128,9 +137,10 @@ class SmoothChange:
         return value, grad
 
     def solve(self, x: np.ndarray, *, penalties: tuple[float, ...] = PENALTIES,
-              iterations: int = MAX_ITERATIONS) -> np.ndarray:
+              iterations: int = MAX_ITERATIONS, tolerance: float = TOLERANCE) -> np.ndarray:
         """The change from the start ``x``, the penalty weight raised through ``penalties``, at most
-        ``iterations`` L-BFGS-B iterations a solve."""
+        ``iterations`` L-BFGS-B iterations a solve, each stopped early once a step lowers the
+        energy by less than ``tolerance`` of it (L-BFGS-B's ``ftol``)."""
         shape = x.shape
         self.activate(x)
         for mu in penalties:
@@ -141,7 +151,7 @@ class SmoothChange:
                 return fit + mu * pen, (g_fit + mu * g_pen).ravel()
             for _ in range(ACTIVATIONS):
                 x = minimize(energy, x.ravel(), jac=True, method="L-BFGS-B",
-                             options={"maxiter": iterations, "maxcor": 20, "ftol": 1e-15, "gtol": 1e-12}).x.reshape(shape)
+                             options={"maxiter": iterations, "maxcor": 20, "ftol": tolerance, "gtol": 1e-12}).x.reshape(shape)
                 if not self.activate(x):
                     break
         return x
@@ -181,6 +191,24 @@ class TriangleHealth:
                 self._measure_frame(np.asarray(frames[n], dtype), ratio[n], factor[n])
         map_chunks(chunk, len(frames), MEASURE_CHUNK)
         return ratio, factor
+
+    def scan(self, frames: np.ndarray, *, area: float, limit: float, rule: float) -> tuple[np.ndarray, np.ndarray]:
+        """(near [N, T]: oriented area under ``area`` of rest or an edge factor past ``limit``;
+        [N]: the frames where a triangle breaks the rule, a flip or an edge factor past ``rule``)
+        for ``frames`` [N, V, 3]: ``measure`` reduced in its threads, so no [N, T] figures are kept."""
+        dtype = np.result_type(np.asarray(frames[:0]).dtype, np.float32)
+        near = np.empty((len(frames), len(self.triangles)), bool)
+        breaking = np.zeros(len(frames), bool)
+
+        def chunk(start: int, stop: int) -> None:
+            ratio, factor = np.empty(len(self.triangles), dtype), np.empty(len(self.triangles), dtype)
+            for n in range(start, stop):
+                self._measure_frame(np.asarray(frames[n], dtype), ratio, factor)
+                np.less(ratio, area, out=near[n])
+                near[n] |= factor > limit
+                breaking[n] = bool((ratio <= 0.0).any() or (factor > rule).any())
+        map_chunks(chunk, len(frames), MEASURE_CHUNK)
+        return near, breaking
 
     @functools.cache
     def _constants(self, dtype: np.dtype) -> dict:
@@ -246,6 +274,5 @@ def vertex_adjacency(triangles: np.ndarray, n: int) -> sp.csr_matrix:
 
 
 def unique_edges(triangles: np.ndarray) -> np.ndarray:
-    """[E, 2] the edges of ``triangles``, each once, lower id first."""
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    return np.unique(np.sort(edges, axis=1), axis=0)
+    """[E, 2] the edges of ``triangles``, each once, lower id first (lexicographic order)."""
+    return edges_with_counts(triangles)[0]

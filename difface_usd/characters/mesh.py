@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from difface_usd.errors import BindingError
-from difface_usd.polygons import fan_triangles
+from difface_usd.polygons import edges_with_counts, fan_triangles
 
 
 def mesh_hash(points: np.ndarray, counts: np.ndarray, indices: np.ndarray) -> str:
@@ -58,8 +58,7 @@ def check_manifold(name: str, triangles: np.ndarray) -> None:
                  (triangles[:, 0] == triangles[:, 2])
     if degenerate.any():
         raise BindingError(f"{name}: face {int(np.flatnonzero(degenerate)[0])} repeats a vertex; clean the mesh")
-    edges = np.sort(triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
+    unique, counts = edges_with_counts(triangles)
     if (counts > 2).any():
         a, b = unique[np.argmax(counts)]
         raise BindingError(f"{name}: mesh is non-manifold: the edge between points {a} and {b} is shared by "
