@@ -4,10 +4,11 @@ bundled demo line at DDIM-10: a moving face, since the transfer skips what rests
 
     .venv/bin/python benchmarks/bench_bind.py [--sizes 10k,100k] [--process]
 
-``--process`` also runs `difface process` on the demo line for each size (DDPM-500, 30 tcps) and
-prints its time, how much of it the transfer and the fold guard took (``transferSeconds``,
-``foldGuardSeconds``: every call inside that run, timed; ``restSeconds``: the rest, the share
-issue 9 measures against), and what the fold guard did.
+``--process`` also runs `difface process` on the demo line for each size (DDPM-500, 30 tcps),
+``--repeat`` times (3), and prints the medians of its time, of how much of it the transfer and
+the fold guard took (``transferSeconds``, ``foldGuardSeconds``: every call inside a run, timed;
+``restSeconds``: the rest, the time issue 9 measures against) and of their share of the rest
+(``transferShare``; ``transferAndGuardShare`` with the guard), and what the fold guard did.
 """
 from __future__ import annotations
 
@@ -47,10 +48,11 @@ class _Timed:
         setattr(self.owner, self.name, self.original)
 
 
-def process_demo(character, folder: Path) -> dict:
+def process_demo(character, folder: Path, repeat: int = 1) -> dict:
     """``difface process`` of the demo line (model defaults, 30 tcps, 6 s) on ``character``, bound
-    through USD as `difface bind` does: its time, the transfer's and fold guard's part of it, and
-    what the fold guard did (the result's provenance)."""
+    through USD as `difface bind` does, ``repeat`` times: the median of its time, of the transfer's
+    and fold guard's part of it and of their share of the rest, and what the fold guard did (the
+    result's provenance)."""
     import difface_usd
     from pxr import Sdf
 
@@ -65,17 +67,22 @@ def process_demo(character, folder: Path) -> dict:
     audio = Path(difface_usd.__file__).resolve().parent / "data" / "demo" / "line.wav"
     _, layer = bind_prim(write_character_asset(folder / "asset.usda", character), MESH)
     shot = write_shot(folder / "shot.usda", layer, audio=str(audio), tcps=30.0, duration=6.0)
-    with _Timed(Binding, "transfer") as transfer, _Timed(FoldGuard, "apply") as guarding:
-        started = time.perf_counter()
-        summary = process_stage(shot, attach=True, force=True, seed=0)
-        seconds = time.perf_counter() - started
+    runs = []
+    for _ in range(repeat):
+        with _Timed(Binding, "transfer") as transfer, _Timed(FoldGuard, "apply") as guarding:
+            started = time.perf_counter()
+            summary = process_stage(shot, attach=True, force=True, seed=0)
+            seconds = time.perf_counter() - started
+        rest = seconds - transfer.seconds - guarding.seconds
+        runs.append({"processSeconds": seconds, "transferSeconds": transfer.seconds,
+                     "foldGuardSeconds": guarding.seconds, "restSeconds": rest,
+                     "transferShare": transfer.seconds / rest,
+                     "transferAndGuardShare": (transfer.seconds + guarding.seconds) / rest})
     record = Sdf.Layer.FindOrOpen(summary.output).customLayerData["difface"]["targets"]
     guard = dict(next(iter(record.values()))["binding"]["foldGuard"])
-    rest = seconds - transfer.seconds - guarding.seconds
-    return {"processSeconds": round(seconds, 2), "transferSeconds": round(transfer.seconds, 2),
-            "foldGuardSeconds": round(guarding.seconds, 2), "restSeconds": round(rest, 2),
-            "transferShare": round(transfer.seconds / rest, 3), "guardedFrames": len(guard["frames"]),
-            "unresolvedFrames": len(guard["unresolved"]), "maxGuardChange": round(float(guard["maxChange"]), 5)}
+    out = {key: round(float(np.median([run[key] for run in runs])), 3) for key in runs[0]}
+    return {**out, "runs": repeat, "guardedFrames": len(guard["frames"]), "unresolvedFrames": len(guard["unresolved"]),
+            "maxGuardChange": round(float(guard["maxChange"]), 5)}
 
 
 def main() -> None:
@@ -83,6 +90,7 @@ def main() -> None:
     parser.add_argument("--sizes", default="10k,100k")
     parser.add_argument("--process", action="store_true",
                         help="also `difface process` the demo line on each (binds once more, through USD)")
+    parser.add_argument("--repeat", type=int, default=3, help="--process: runs of `difface process`, medians printed")
     args = parser.parse_args()
     from difface_usd.characters import CharacterMesh, bind, make
     from difface_usd.characters.folds import FoldGuard
@@ -112,7 +120,7 @@ def main() -> None:
                         "faceMedianMm": binding.residuals_mm["faceMedian"]}
         if args.process:
             with tempfile.TemporaryDirectory() as tmp:
-                report[size].update(process_demo(character, Path(tmp)))
+                report[size].update(process_demo(character, Path(tmp), repeat=args.repeat))
     print(json.dumps(report, indent=2))
 
 

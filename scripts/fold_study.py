@@ -1,12 +1,14 @@
-"""Why the 110k-vertex benchmark head folds, and whether a jaw-keyed repair would fix it.
+"""Why the 110k-vertex benchmark head folded, what the crease blend leaves, and whether a
+jaw-keyed repair would have fixed it.
 
-Prints the figures of docs/characters.md, Limits ("A head much finer than the template"): the
-triangles that break the rule on the demo take at DDIM-10 without the fold guard, how far apart
-along the template surface their corners are bound, and, on the DDPM-500 demo take, how much of
-the guard's own per-frame change a change linear in the frame's ARKit weights explains (fitted in
-sample, least squares) and how many frames that linear change would leave folded.
+Prints the figures of docs/characters.md (step 8, "Crease blend", and Limits): the triangles
+that break the rule on the demo take (DDIM-10 and DDPM-500) without the fold guard, with the
+binding's crease blend and without it (how far apart along the template surface the corners of
+those are bound); and, without the blend on the DDPM-500 take, how much of the guard's own
+per-frame change a change linear in the frame's ARKit weights explains (fitted in sample, least
+squares) and how many frames that linear change would leave folded.
 
-    .venv/bin/python scripts/fold_study.py        # ~3 min: binds the 110k head, guards 170 frames
+    .venv/bin/python scripts/fold_study.py        # ~4 min: binds the 110k head, guards 170 frames
 """
 from __future__ import annotations
 
@@ -61,7 +63,24 @@ def keyed_fit(guard, carried: np.ndarray, face: np.ndarray) -> dict:
     return out
 
 
+def breaking_figures(guard, carried: np.ndarray, *, binding=None) -> dict:
+    """How many frames and triangles of ``carried`` break the rule, how far (and, given the
+    ``binding``, how far apart its corners are bound)."""
+    ratio, factor = guard.health.measure(carried)
+    breaking = (ratio <= 0) | (factor > 3)
+    broken = np.flatnonzero(breaking.any(axis=0))
+    out = {"frames": len(carried), "framesBreaking": int(breaking.any(axis=1).sum()),
+           "trianglesBreaking": len(broken), "maxEdgeFactor": round(float(factor.max()), 2),
+           "minAreaRatio": round(float(ratio.min()), 2)}
+    if binding is not None and len(broken):
+        out["boundApartMedianMaxMm"] = bound_apart_mm(binding, guard.triangles[broken])
+        out["edgeMedianMm"] = round(float(np.median(guard.health.length0[broken])) * 1000, 3)
+    return out
+
+
 def main() -> None:
+    from dataclasses import replace
+
     from difface_usd.characters import CharacterMesh, bind, make
     from difface_usd.characters.binding import torn_points
     from difface_usd.characters.folds import FoldGuard
@@ -72,20 +91,17 @@ def main() -> None:
     character = make.remeshed(reduction=SIZE[0], subdivide=SIZE[1])
     mesh = CharacterMesh.from_polygons(character.name, character.points, np.full(len(character.faces), 3),
                                        character.faces.ravel())
-    binding = bind(mesh)
-    guard = FoldGuard.for_binding(binding, mesh.triangles)
-    quick = binding.transfer(synthesize(line, sampler="ddim", steps=10).face[0])
-    ratio, factor = guard.health.measure(quick)
-    breaking = (ratio <= 0) | (factor > 3)
-    broken = np.flatnonzero(breaking.any(axis=0))
-    report = {"vertices": mesh.n_vertices, "tornPoints": len(torn_points(binding, mesh.triangles)),
-              "ddim10": {"frames": len(quick), "framesBreaking": int(breaking.any(axis=1).sum()),
-                         "trianglesBreaking": len(broken), "maxEdgeFactor": round(float(factor.max()), 2),
-                         "minAreaRatio": round(float(ratio.min()), 2),
-                         "boundApartMedianMaxMm": bound_apart_mm(binding, guard.triangles[broken]),
-                         "edgeMedianMm": round(float(np.median(guard.health.length0[broken])) * 1000, 3)}}
+    blended = bind(mesh)
+    plain = replace(blended, crease_blend=None)          # the binding as it was before the crease blend
+    guard = FoldGuard.for_binding(plain, mesh.triangles)
+    quick = synthesize(line, sampler="ddim", steps=10).face[0]
     face = synthesize(line, seed=0).face[0].astype(np.float64)
-    report["ddpm500"] = keyed_fit(guard, binding.transfer(face), face)
+    report = {"vertices": mesh.n_vertices, "tornPoints": len(torn_points(plain, mesh.triangles)),
+              "creaseBlendVertices": len(blended.crease_blend.vertices) if blended.crease_blend else 0}
+    for take, frames in (("ddim10", quick), ("ddpm500", face)):
+        report[take] = {"withoutBlend": breaking_figures(guard, plain.transfer(frames), binding=plain),
+                        "withBlend": breaking_figures(guard, blended.transfer(frames))}
+    report["ddpm500"]["withoutBlend"]["keyedRepair"] = keyed_fit(guard, plain.transfer(face), face)
     print(json.dumps(report, indent=2))
 
 

@@ -188,15 +188,21 @@ class Binding:
         return out.reshape(*lead, self.vertex_count, 3)
 
     @functools.cached_property
+    def _rest32(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(character rest [Vc, 3], weights [Vc, 1, 1], template rest [Vt, 3]) in float32, as each chunk adds them."""
+        return (self.rest.astype(np.float32), self.weights.astype(np.float32)[:, None, None],
+                self.template_points.astype(np.float32))
+
+    @functools.cached_property
     def _rest_frames(self) -> np.ndarray:
         """[T, 3, 3] orthonormal frames of the template triangles ``_operator`` reads, at rest."""
         corners = self._operator[0]
-        return _orthonormal_frames(self.template_points.astype(np.float32)[:, None], corners)[:, 0]
+        return _orthonormal_frames(self._rest32[2][:, None], corners)[:, 0]
 
     def _transfer_chunk(self, flat: np.ndarray, out: np.ndarray) -> None:
         """``transfer`` of template frames ``flat [C, Vt, 3]`` into ``out [C, Vc, 3]`` (no repair)."""
         corners, average, operator = self._operator
-        template = self.template_points.astype(np.float32)
+        rest, weights, template = self._rest32
         to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         vt, nt = len(template), average.shape[0]
         d = (flat - self.template_points).astype(np.float32).transpose(1, 0, 2)              # [Vt, C, 3]
@@ -211,11 +217,11 @@ class Binding:
         turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
         rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
         moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
-        moved *= self.weights.astype(np.float32)[:, None, None]
+        moved *= weights
         if self.crease_blend:
             self.crease_blend.apply(moved)
         out[...] = moved.transpose(1, 0, 2)       # in place: a 100k-point chunk's temporaries cost more than its product
-        out += self.rest.astype(np.float32)
+        out += rest
 
     def to_template(self, character_points: np.ndarray) -> np.ndarray:
         """Character points ``[..., Vc, 3]`` -> template points ``[..., Vt, 3]`` whose transfer

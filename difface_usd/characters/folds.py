@@ -30,7 +30,6 @@ WARM_ITERATIONS = 20    # a run's later frames start from the frame before's cha
                         # (measured on a folding blink: 2.6 -> 1.5 s for 19 frames, every frame unfolded)
 PENALTIES = (1e2, 1e3, 1e4, 1e5)   # raised further than the blink repair's: a frame can come deeply folded
                                    # (110k head, DDPM-500 demo take: area to -12x; 1e3, 1e4 left 2 frames folded)
-TOLERANCE = 1e-6    # L-BFGS-B's ftol for a frame's solve: ends it once it stops moving (110k head, 4 frames: 895 -> 493 steps, the same margins)
 RULE = 3.0          # the rule's edge factor (and no flip)
 SETTINGS = {"rings": RINGS, "rounds": ROUNDS, "minArea": MIN_AREA, "limit": LIMIT,   # in the request hash
             "warmIterations": WARM_ITERATIONS, "penalties": list(PENALTIES)}
@@ -130,10 +129,9 @@ class FoldGuard:
         problem = SmoothChange(rest=self.rest, carried=frame[None], knot_weights=np.ones((1, len(patch), 1)),
                                triangles=self.triangles, patch=patch, anchor=np.ones(len(patch)), scale=self.scale)
         if start is None:
-            x = problem.solve(np.zeros((len(patch), 1, 3)), penalties=PENALTIES, tolerance=TOLERANCE)
+            x = problem.solve(np.zeros((len(patch), 1, 3)), penalties=PENALTIES)
         else:
-            x = problem.solve(start[patch][:, None], penalties=PENALTIES[-1:], iterations=WARM_ITERATIONS,
-                              tolerance=TOLERANCE)
+            x = problem.solve(start[patch][:, None], penalties=PENALTIES[-1:], iterations=WARM_ITERATIONS)
         change = np.zeros_like(frame)
         change[patch] = x[:, 0]
         return change

@@ -24,7 +24,8 @@ LIMIT = 2.7                 # edge ratio the solve keeps within [1/LIMIT, LIMIT]
 MIN_AREA = 0.2              # oriented area / rest area the solve keeps above (the rule is 0)
 PENALTIES = (1e3, 1e4)
 MAX_ITERATIONS = 60
-TOLERANCE = 1e-15           # relative energy change that ends a solve early (the bind's solves: run to MAX_ITERATIONS)
+TOLERANCE = 1e-6            # L-BFGS-B's ftol: a solve ends once a step lowers the energy by less than this share
+                            # (110k head: the fold guard's 4 frames 895 -> 493 steps, the same margins)
 ACTIVATIONS = 2             # solves per penalty weight while new terms come near the rule
 
 MEASURE_CHUNK = 16          # frames a measuring thread takes at once
