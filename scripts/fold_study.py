@@ -78,6 +78,18 @@ def breaking_figures(guard, carried: np.ndarray, *, binding=None) -> dict:
     return out
 
 
+def blend_moves(binding, without: np.ndarray, with_blend: np.ndarray) -> dict:
+    """How far the blend moves points (mm, template scale): all, the lips region, and the lip
+    aperture (upper minus lower lip midline, RMS over frames)."""
+    mm = 1000.0 * binding.similarity.scale
+    moved = np.linalg.norm(with_blend.astype(np.float64) - without, axis=-1) * mm
+    upper, lower = binding.regions["lip_upper_mid"], binding.regions["lip_lower_mid"]
+    aperture = [np.linalg.norm(f[:, upper].mean(axis=1) - f[:, lower].mean(axis=1), axis=-1) * mm
+                for f in (without.astype(np.float64), with_blend.astype(np.float64))]
+    return {"max": round(float(moved.max()), 3), "lipsMax": round(float(moved[:, binding.regions["lips"]].max()), 4),
+            "apertureRms": round(float(np.sqrt(np.mean((aperture[1] - aperture[0]) ** 2))), 4)}
+
+
 def main() -> None:
     from dataclasses import replace
 
@@ -99,8 +111,9 @@ def main() -> None:
     report = {"vertices": mesh.n_vertices, "tornPoints": len(torn_points(plain, mesh.triangles)),
               "creaseBlendVertices": len(blended.crease_blend.vertices) if blended.crease_blend else 0}
     for take, frames in (("ddim10", quick), ("ddpm500", face)):
-        report[take] = {"withoutBlend": breaking_figures(guard, plain.transfer(frames), binding=plain),
-                        "withBlend": breaking_figures(guard, blended.transfer(frames))}
+        without, with_blend = plain.transfer(frames), blended.transfer(frames)
+        report[take] = {"withoutBlend": breaking_figures(guard, without, binding=plain),
+                        "withBlend": breaking_figures(guard, with_blend), "blendMovesMm": blend_moves(blended, without, with_blend)}
     report["ddpm500"]["withoutBlend"]["keyedRepair"] = keyed_fit(guard, plain.transfer(face), face)
     print(json.dumps(report, indent=2))
 
