@@ -337,6 +337,8 @@ def test_the_crease_blend_moves_a_torn_strip_with_its_neighbours():
     points, faces, strip = _strip()
     band, weights = crease_band(rest_mm=points * 1000, triangles=faces, torn=strip)
     assert set(strip) <= set(band) and (weights[np.isin(band, strip)] == 1).all()
+    still = np.abs(points[:, 1]) > 0.5e-3                                    # points the binding leaves at rest
+    assert not set(crease_band(rest_mm=points * 1000, triangles=faces, torn=strip, moving=~still)[0]) & set(np.flatnonzero(still))
     assert np.abs(points[band, 1]).max() <= (BAND_MM + 0.1) / 1000      # within BAND_MM of the strip
     blend = CreaseBlend(band, weights, 1.0, points * 1000, faces)
     opening = np.where(points[:, 1:2] > 0, 1.0, -1.0) * np.array([0.0, 0.5e-3, 0.0])

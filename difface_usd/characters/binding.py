@@ -399,7 +399,7 @@ def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
     torn = torn_points(binding, mesh.triangles)
     if len(torn):
         band, band_weights = crease_band(rest_mm=similarity.apply(mesh.points) * 1000.0, triangles=mesh.triangles,
-                                         torn=torn)
+                                         torn=torn, moving=weights > 0)
         binding = replace(binding, crease_blend=CreaseBlend.for_binding(binding, mesh.triangles, vertices=band,
                                                                         weights=band_weights))
     if not healed_blinks().applies_to(template.points):

@@ -89,9 +89,11 @@ class CreaseBlend:
         flat[self.vertices] = blended.astype(moved.dtype)
 
 
-def crease_band(*, rest_mm: np.ndarray, triangles: np.ndarray, torn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def crease_band(*, rest_mm: np.ndarray, triangles: np.ndarray, torn: np.ndarray,
+                moving: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(band point ids ascending, their weights W as float32 values): the points within BAND_MM
-    of ``torn`` along the character's edges, W a smoothstep from 1 at a torn point to 0 at BAND_MM."""
+    of ``torn`` along the character's edges, W a smoothstep from 1 at a torn point to 0 at BAND_MM;
+    only points the binding moves (``moving`` [Vc] bool, None: all), so what stays at rest stays."""
     if len(torn) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.float64)
     edges = unique_edges(triangles)
@@ -101,6 +103,8 @@ def crease_band(*, rest_mm: np.ndarray, triangles: np.ndarray, torn: np.ndarray)
     distance = dijkstra(graph, directed=False, indices=np.asarray(torn), min_only=True, limit=BAND_MM)
     t = np.clip(1.0 - distance / BAND_MM, 0.0, 1.0)
     weights = t * t * (3.0 - 2.0 * t)
+    if moving is not None:
+        weights[~np.asarray(moving, bool)] = 0.0
     band = np.flatnonzero(weights > 0)
     # rounded as USD stores them (float32), so a fresh binding and one read back blend alike
     return band, weights[band].astype(np.float32).astype(np.float64)
