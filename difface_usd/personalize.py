@@ -4,11 +4,11 @@
 Takes are read and checked on the stage side (``stage.take``) before anything is written; the
 tail of each take is held out for validation; the fine-tune is the engine's own
 (``training.train`` with ``init``, resumable in the output folder). The face learns a new style
-(``new_style``: a shot selects it with ``difface:style``); the head, which has no styles, is
-fine-tuned whole on the takes' head rotation, so it moves with the actor's own spread and bias
-(how much an actor nods and turns is style the audio does not carry: ``docs/model_card.md``). A
-part not fine-tuned is copied from the base, so the folder is a complete model ``difface:model``
-selects.
+(``new_style``: a shot selects it with ``difface:style``). The head has no styles: by default its
+spread per axis is fitted to the takes (``head_gain``: the base weights, the normalisation's std
+scaled), or it is fine-tuned whole on the takes' head rotation (``head_mode="full"``); how much an
+actor nods and turns is style the audio does not carry (``docs/model_card.md``). A part not
+personalised is copied from the base, so the folder is a complete model ``difface:model`` selects.
 """
 from __future__ import annotations
 
@@ -27,6 +27,15 @@ from difface_usd.errors import ModelError, OutputError, StageError
 VAL_FRACTION = 0.15       # of each take, at its end
 MIN_VAL_S = 1.0
 SUMMARY = "personalize.json"
+# How the head is personalised. "gain": its spread per axis, fitted to the takes (the base model's
+# head on the takes' own audio, its within-window variance against the takes'; the base weights
+# kept, the normalisation's std scaled): 6 s for a minute of takes and 3 numbers fitted.
+# "full": the whole head model fine-tuned on the takes (``steps``). Measured on the corpus
+# (docs/model_card.md, "Head personalisation"): the gain misses the ground truth's std by at most
+# 38% on any axis, the fine-tune by up to 102%; neither within 25% for every actor.
+HEAD_MODES = ("gain", "full")
+GAIN_SAMPLES = 3                  # head samples per take the gain is fitted on
+GAIN_RANGE = (0.2, 5.0)           # a fitted gain outside this is refused (a take with no head motion to speak of)
 
 
 @dataclass
@@ -42,6 +51,7 @@ class PersonalizeRequest:
     eval_steps: int = 25              # DDIM steps of the face's validation synthesis
     batch_size: int = 8
     parts: tuple[str, ...] | None = None   # None: the face, and the head where every take has head motion
+    head_mode: str = "gain"           # how the head is personalised (HEAD_MODES)
 
 
 @dataclass
@@ -56,11 +66,14 @@ class PersonalizeSummary:
     val_loss: dict                    # per fine-tuned part
     parts: tuple[str, ...] = ()
     validation: dict = field(default_factory=dict)    # {"generalised": {...}, "personalised": {...}}
+    head_mode: str | None = None      # how the head was personalised (HEAD_MODES), None when it was not
+    head_gain: list[float] | None = None   # "gain": per axis (nod, turn, tilt)
 
     def as_dict(self) -> dict:
         return {"model": self.model, "style": self.style, "mode": self.mode, "steps": self.steps,
                 "parts": list(self.parts), "takes": self.takes, "trainSeconds": round(self.train_seconds, 3),
-                "valSeconds": round(self.val_seconds, 3), "valLoss": self.val_loss, "validation": self.validation}
+                "valSeconds": round(self.val_seconds, 3), "valLoss": self.val_loss, "validation": self.validation,
+                "headMode": self.head_mode, "headGain": self.head_gain}
 
 
 def _split(take, name: str, index: int):
@@ -170,11 +183,63 @@ def _check_request(req: PersonalizeRequest) -> None:
     from difface_usd.engine.training import TUNE_MODES
     if req.mode not in TUNE_MODES:
         raise ModelError(f"--mode {req.mode!r}: expected one of {', '.join(TUNE_MODES)}")
+    if req.head_mode not in HEAD_MODES:
+        raise ModelError(f"--head-mode {req.head_mode!r}: expected one of {', '.join(HEAD_MODES)}")
+
+
+def _window_variance(track: np.ndarray, window: int) -> np.ndarray:
+    """[3] the sum over ``track``'s whole ``window``-frame windows (the track itself when shorter
+    than two) of each window's frames times its variance per axis, around the window's own mean."""
+    n = len(track)
+    spans = [(0, n)] if n < 2 * window else [(a, a + window) for a in range(0, n - window + 1, window)]
+    return sum(float(b - a) * np.var(track[a:b], axis=0, dtype=np.float64) for a, b in spans)
+
+
+def head_gain(base, clips, *, seed: int) -> np.ndarray:
+    """[3] per axis, how much more (or less) the actor's head moves than the base head on the
+    same audio: sqrt of the takes' pooled within-window variance over the base head's (its
+    defaults, GAIN_SAMPLES samples a take), windows of the head's sampling window."""
+    from difface_usd.engine.api import Models, synthesize
+
+    head = base.head
+    window = int(head.config["defaults"].get("window") or 288)
+    generated, recorded = np.zeros(3), np.zeros(3)
+    for clip in clips:
+        samples = synthesize((clip.audio, clip.sample_rate), model=Models(head=head, source=base.source), seed=seed,
+                             samples=GAIN_SAMPLES, parts=("head",)).head
+        n = min(samples.shape[1], len(clip.head))
+        generated += sum(_window_variance(sample[:n], window) for sample in samples) / len(samples)
+        recorded += _window_variance(np.asarray(clip.head[:n], np.float64), window)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.sqrt(recorded / generated)
+    if not (np.isfinite(gain).all() and (gain >= GAIN_RANGE[0]).all() and (gain <= GAIN_RANGE[1]).all()):
+        raise ModelError(f"the takes' head moves {np.round(gain, 3).tolist()} times as much as the model's on their "
+                         f"audio (nod, turn, tilt), outside {GAIN_RANGE[0]}-{GAIN_RANGE[1]}: too still or too "
+                         "wild a head to fit its spread; use --head-mode full or other takes")
+    return gain
+
+
+def _write_gain_head(base, gain: np.ndarray, out: Path, clips) -> None:
+    """The base head into ``out`` with its normalisation's std scaled by ``gain`` (weights copied)."""
+    from difface_usd.engine.checkpoints import paths_for
+
+    loaded = base.head
+    config = json.loads(json.dumps(loaded.config))
+    norm = config["normalisation"]
+    norm["std"] = [float(np.float32(s * g)) for s, g in zip(norm["std"], gain)]
+    config["personalisation"] = {"headMode": "gain", "gain": [round(float(g), 6) for g in gain],
+                                 "base": loaded.sha256, "takes": len(clips),
+                                 "seconds": round(sum(c.n_frames for c in clips) / loaded.fps, 3)}
+    source, dest = paths_for(loaded.path.with_suffix("")), paths_for(out / "head")
+    with replacing(dest[0]) as tmp:
+        shutil.copyfile(source[0], tmp)
+    write_text(dest[1], json.dumps(config, indent=2, sort_keys=True) + "\n")
 
 
 def _fine_tune(part: str, base, *, train_clips, val_clips, out: Path, req: PersonalizeRequest,
                progress) -> float | None:
-    """Fine-tune the base's ``part`` into ``out`` (the face with a new style, the head whole); its val loss."""
+    """Fine-tune the base's ``part`` into ``out`` (the face with a new style, the head whole: ``head_mode``
+    "full"); its val loss."""
     from difface_usd.engine.training import TrainConfig, train
 
     loaded = base.get(part)
@@ -214,8 +279,15 @@ def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> Pe
     pairs = [_split(take, req.name, i) for i, take in enumerate(takes)]
     train_clips, val_clips = [p[0] for p in pairs], [p[1] for p in pairs]
     out.mkdir(parents=True, exist_ok=True)
-    val_loss = {part: _fine_tune(part, base, train_clips=train_clips, val_clips=val_clips, out=out, req=req,
-                                 progress=progress) for part in parts}
+    val_loss, gain = {}, None
+    for part in parts:
+        if part == "head" and req.head_mode == "gain":
+            gain = head_gain(base, train_clips, seed=req.seed)
+            _write_gain_head(base, gain, out, train_clips)
+            val_loss[part] = None
+        else:
+            val_loss[part] = _fine_tune(part, base, train_clips=train_clips, val_clips=val_clips, out=out, req=req,
+                                        progress=progress)
     for part in PARTS:
         if part not in parts:
             _copy_part(base, part, out)
@@ -234,7 +306,8 @@ def personalize(req: PersonalizeRequest, progress: Callable | None = None) -> Pe
         takes=[{"file": t.file, "prim": t.prim, "seconds": round(t.seconds, 3), "head": t.head_prim} for t in takes],
         train_seconds=sum(c.n_frames for c in train_clips) / base.face.fps,
         val_seconds=sum(c.n_frames for c in val_clips) / base.face.fps,
-        val_loss=val_loss, parts=parts, validation=validation)
+        val_loss=val_loss, parts=parts, validation=validation, head_mode=req.head_mode if "head" in parts else None,
+        head_gain=None if gain is None else [round(float(g), 4) for g in gain])
     write_text(out / SUMMARY, json.dumps(summary.as_dict(), indent=2, sort_keys=True) + "\n")
     return summary
 

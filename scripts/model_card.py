@@ -10,7 +10,8 @@ test split and on the held-out TTS voice (``sweeps``), rows at the paper's sampl
 for a few scales (``default_setting``: open vowels and closures), the corpus' style-ambiguity
 Lip-Sync floor, head keyframe / in-between edit accuracy and seams (``head_edits``), head rotation
 statistics beside the ground truth (``head_statistics``), long lines (``long_lines``) and the head
-fine-tuned on a minute-long take of each actor by ``difface personalize`` (``head_personalisation``).
+personalised on a minute-long take of each actor by ``difface personalize``, its spread fitted and
+fine-tuned whole (``head_personalisation``).
 """
 from __future__ import annotations
 
@@ -119,19 +120,25 @@ TAKE_KINDS = ("clips", "continuous")   # the actor's own first corpus clips, or 
 
 def head_personalisation(models, data: str, split: str, take_seconds: float, steps: int, samples: int) -> dict:
     """Per actor of ``split`` and per kind of take (TAKE_KINDS, ``take_seconds`` each): its head
-    fine-tuned by ``personalize`` (``--part head``), then scored at the head's defaults
-    (``samples`` per clip) on the actor's clips the take does not hold, generalised and
-    personalised, beside the ground truth's."""
+    personalised by ``personalize`` (``--part head``) in each of ``HEAD_MODES`` (the spread fitted,
+    or the whole head fine-tuned for ``steps``), then scored at the head's defaults (``samples``
+    per clip) on the actor's clips the take does not hold, generalised and personalised, beside
+    the ground truth's."""
     import tempfile
 
     from difface_usd.corpus.format import read_manifest
     from difface_usd.engine.api import Models, load_models
-    from difface_usd.personalize import PersonalizeRequest, personalize
+    from difface_usd.personalize import HEAD_MODES, PersonalizeRequest, personalize
 
     dataset = open_dataset(data, split=split)
     clips = [dataset[i] for i in range(len(dataset))]
     actors = read_manifest(Path(data))["actors"]
     out = {"split": split, "takeSeconds": take_seconds, "steps": steps, "samples": samples, "actors": {}}
+
+    def scored(head, held_out) -> dict:
+        figures = evaluation.evaluate(Models(head=head, source=models.source), held_out, samples=samples).summary()
+        return {k: round(figures[k], 3) for k in evaluation.HEAD_METRICS if k in figures}
+
     for index, actor in enumerate(sorted({c.subject for c in clips})):
         mine = [c for c in clips if c.subject == actor]
         out["actors"][actor] = {}
@@ -140,16 +147,16 @@ def head_personalisation(models, data: str, split: str, take_seconds: float, ste
                 takes = (_write_clip_takes(mine, Path(tmp), take_seconds) if kind == "clips"
                          else [_write_actor_take(actors[actor], Path(tmp), take_seconds, seed=index)])
                 held_out = [c for c in mine if c.id not in {p.stem for p in takes}]
-                t0 = time.perf_counter()
-                summary = personalize(PersonalizeRequest([str(t) for t in takes], str(Path(tmp) / "model"),
-                                                         parts=("head",), steps=steps, base=models.source or None))
-                tuned = load_models(Path(tmp) / "model").head
-                row = {"takes": len(takes), "takeSeconds": round(sum(t["seconds"] for t in summary.takes), 1),
-                       "heldOutClips": len(held_out), "fineTuneSeconds": round(time.perf_counter() - t0, 1)}
-                for name, head in (("generalised", models.head), ("personalised", tuned)):
-                    figures = evaluation.evaluate(Models(head=head, source=models.source), held_out,
-                                                  samples=samples).summary()
-                    row[name] = {k: round(figures[k], 3) for k in evaluation.HEAD_METRICS if k in figures}
+                row = {"takes": len(takes), "heldOutClips": len(held_out), "generalised": scored(models.head, held_out)}
+                for mode in HEAD_MODES:
+                    t0 = time.perf_counter()
+                    summary = personalize(PersonalizeRequest([str(t) for t in takes], str(Path(tmp) / mode),
+                                                             parts=("head",), steps=steps, head_mode=mode,
+                                                             base=models.source or None))
+                    seconds = round(time.perf_counter() - t0, 1)
+                    row[mode] = {"seconds": seconds, "gain": summary.head_gain,
+                                 **scored(load_models(Path(tmp) / mode).head, held_out)}
+                row["takeSeconds"] = round(sum(t["seconds"] for t in summary.takes), 1)
             out["actors"][actor][kind] = row
     return out
 

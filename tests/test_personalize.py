@@ -1,5 +1,6 @@
 """`difface personalize` on real take files: a model folder a shot selects, refusals that write nothing."""
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ from click.testing import CliRunner
 from pxr import Gf, Usd, UsdGeom
 
 from difface_cli.main import cli
-from difface_usd.errors import AudioError, OutputError, StageError, TopologyError
+from difface_usd.errors import AudioError, ModelError, OutputError, StageError, TopologyError
 from difface_usd.personalize import PersonalizeRequest, personalize
 from difface_usd.stage.take import write_take
 from helpers_engine import make_clip
@@ -160,8 +161,9 @@ def test_a_take_with_head_motion_fine_tunes_the_head_as_well(tmp_path, tiny_mode
 
     take, _ = _head_take(tmp_path)
     out = tmp_path / "both"
-    summary = personalize(PersonalizeRequest([str(take)], str(out), name="nodder", steps=4, base=str(tiny_model)))
-    assert summary.parts == ("face", "head") and summary.takes[0]["head"] == "/Take"
+    summary = personalize(PersonalizeRequest([str(take)], str(out), name="nodder", steps=4, base=str(tiny_model),
+                                             head_mode="full"))
+    assert summary.parts == ("face", "head") and summary.takes[0]["head"] == "/Take" and summary.head_gain is None
     head = json.loads((out / "head.json").read_text())["training"]
     assert head["completed_steps"] == 4 and head["init"] == str(paths_for(tiny_model / "head")[0])
     assert (out / "head.safetensors").read_bytes() != (tiny_model / "head.safetensors").read_bytes()
@@ -175,7 +177,8 @@ def test_a_take_with_head_motion_fine_tunes_the_head_as_well(tmp_path, tiny_mode
 def test_head_only_keeps_the_base_face_and_needs_head_motion(tmp_path, tiny_model):
     take, _ = _head_take(tmp_path)
     out = tmp_path / "head_only"
-    summary = personalize(PersonalizeRequest([str(take)], str(out), steps=3, base=str(tiny_model), parts=("head",)))
+    summary = personalize(PersonalizeRequest([str(take)], str(out), steps=3, base=str(tiny_model), parts=("head",),
+                                             head_mode="full"))
     assert summary.parts == ("head",) and summary.style is None
     assert (out / "face.safetensors").read_bytes() == (tiny_model / "face.safetensors").read_bytes()
     assert "vertexErrorMm" not in summary.validation["personalised"]
@@ -188,3 +191,47 @@ def test_head_only_keeps_the_base_face_and_needs_head_motion(tmp_path, tiny_mode
                                    "--model", str(tiny_model)])
     assert isinstance(run.exception, StageError) and "no head motion" in str(run.exception)
     assert digest_files(tmp_path) == before and not (tmp_path / "m").exists()
+
+
+def test_the_head_gain_gives_the_base_head_the_takes_spread(tmp_path, tiny_model):
+    """``--head-mode gain`` (the default): the base head's weights, its normalisation's std scaled
+    per axis so that on the takes' own audio (same seeds) it moves exactly as much as the takes
+    do; a shot selecting the folder gets another request hash (the normalisation is in it)."""
+    from difface_usd.engine.api import load_models, synthesize
+    from difface_usd.personalize import GAIN_SAMPLES, _split
+    from difface_usd.stage.take import read_take
+
+    from difface_usd.engine.api import DEFAULT_MODEL_DIR
+
+    take, template = _head_take(tmp_path, seconds=5.0)
+    out = tmp_path / "gain"
+    with pytest.raises(ModelError, match="times as much as the model's"):      # the tiny model's head hardly moves
+        personalize(PersonalizeRequest([str(take)], str(tmp_path / "still"), base=str(tiny_model), parts=("head",)))
+    mixed = tmp_path / "mixed"                                                  # the tiny face, the shipped head
+    shutil.copytree(tiny_model, mixed)
+    for name in ("head.safetensors", "head.json"):
+        shutil.copyfile(DEFAULT_MODEL_DIR / name, mixed / name)
+    tiny_model = mixed
+    summary = personalize(PersonalizeRequest([str(take)], str(out), base=str(tiny_model), parts=("head",)))
+    assert summary.head_mode == "gain" and len(summary.head_gain) == 3 and summary.val_loss == {"head": None}
+    assert (out / "head.safetensors").read_bytes() == (tiny_model / "head.safetensors").read_bytes()
+    config = json.loads((out / "head.json").read_text())
+    base = json.loads((tiny_model / "head.json").read_text())
+    np.testing.assert_allclose(config["normalisation"]["std"], np.array(base["normalisation"]["std"]) * summary.head_gain,
+                               rtol=1e-4)
+    assert config["personalisation"]["headMode"] == "gain"
+    tuned, shipped = load_models(out), load_models(tiny_model)
+    assert tuned.head.sampling_config != shipped.head.sampling_config
+    train, _ = _split(read_take(take, template=shipped.face.template, fps=30.0), "actor", 0)
+    spread = {}
+    for name, models in (("base", shipped), ("tuned", tuned)):
+        head = synthesize((train.audio, train.sample_rate), model=models, seed=0, samples=GAIN_SAMPLES, parts=("head",)).head
+        n = min(head.shape[1], len(train.head))
+        spread[name] = np.mean([np.var(h[:n], axis=0) for h in head], axis=0)
+    recorded = np.var(train.head[:n], axis=0)
+    np.testing.assert_allclose(spread["tuned"], recorded, rtol=1e-3)
+    np.testing.assert_allclose(spread["tuned"], spread["base"] * np.square(summary.head_gain), rtol=1e-3)
+    with pytest.raises(ModelError, match="--head-mode 'wild'"):
+        personalize(PersonalizeRequest([str(take)], str(tmp_path / "bad"), base=str(tiny_model), parts=("head",),
+                                       head_mode="wild"))
+    assert not (tmp_path / "bad").exists()

@@ -80,8 +80,9 @@ class LoadedModel:
     @property
     def sampling_config(self) -> dict:
         """What of the checkpoint's JSON decides its results besides the weights: the audio
-        encoder's settings and the sampling defaults (part of every request hash)."""
-        return {"audio_encoder": self.config.get("audio_encoder"), "defaults": self.config.get("defaults")}
+        encoder's settings, the sampling defaults, the normalisation (a head personalised by its
+        spread changes only that) and the diffusion schedule (part of every request hash)."""
+        return {key: self.config.get(key) for key in ("audio_encoder", "defaults", "normalisation", "diffusion")}
 
     @property
     def encoder_spec(self) -> tuple[str, dict]:
