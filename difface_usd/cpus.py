@@ -5,7 +5,8 @@ hundreds of thousands of points: numpy's array operations release the GIL, so fr
 threads run side by side (measured on the 110k-point benchmark head, demo line, 2-core EPYC:
 transfer 1.1 -> 0.7 s, triangle measure 1.25 -> 0.94 s). Each chunk of frames is computed alone,
 so the bits do not depend on the thread count. ``difface batch`` worker processes set their share
-(``set_point_threads``) so that one process per CPU does not oversubscribe.
+(``set_point_threads``) and ``$OMP_NUM_THREADS`` caps the count (a Dask worker's is 1), so that
+one process per CPU does not oversubscribe.
 """
 from __future__ import annotations
 
@@ -32,7 +33,12 @@ def set_point_threads(threads: int | None) -> None:
 
 
 def point_threads() -> int:
-    return _point_threads or available_cpus()
+    """``set_point_threads``'s count, else every CPU this process may use, capped by
+    ``$OMP_NUM_THREADS`` where a farm or a Dask worker sets it (Dask's nanny sets 1)."""
+    if _point_threads:
+        return _point_threads
+    cap = os.environ.get("OMP_NUM_THREADS", "").strip()
+    return max(1, min(available_cpus(), int(cap))) if cap.isdigit() and int(cap) > 0 else available_cpus()
 
 
 def map_chunks(work: Callable[[int, int], T], total: int, chunk: int) -> list[T]:

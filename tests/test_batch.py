@@ -193,3 +193,22 @@ def test_default_processes_is_one_per_cpu_up_to_the_cap(monkeypatch):
     assert batch.default_processes() == 2
     monkeypatch.setattr(batch, "available_cpus", lambda: 64)
     assert batch.default_processes() == batch.MAX_DEFAULT_PROCESSES == 8
+
+
+def test_point_threads_follow_the_process_share(monkeypatch):
+    """Per-point work (a bound character's transfer and fold measure) uses every CPU of a lone
+    process, the share a batch worker sets, at most $OMP_NUM_THREADS; chunks come back in order."""
+    from difface_usd import cpus
+
+    monkeypatch.setattr(cpus, "available_cpus", lambda: 4)
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    cpus.set_point_threads(None)
+    assert cpus.point_threads() == 4
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert cpus.point_threads() == 1
+    cpus.set_point_threads(2)
+    try:
+        assert cpus.point_threads() == 2
+        assert cpus.map_chunks(lambda a, b: (a, b), 10, 4) == [(0, 4), (4, 8), (8, 10)]
+    finally:
+        cpus.set_point_threads(None)
