@@ -274,7 +274,8 @@ def model_config_digests(loaded: dict) -> dict[str, str]:
                                          sort_keys=True).encode()).hexdigest() for k, v in loaded.items()}
 
 
-def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict) -> dict:
+def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict,
+                     model_configs: dict) -> dict:
     """customLayerData["difface"] of a result: the first target's settings, every target's engine record.
 
     sampler / steps / guidance are the values the engine actually used for the first target (its
@@ -286,6 +287,7 @@ def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict,
     used = parts.get("face") or parts["head"]
     return {
         "toolVersion": __version__, "requestHash": request, "modelHash": model_hashes[first.model or ""],
+        "modelConfigHash": model_configs[first.model or ""],      # the JSON that decides results (a fitted head spread)
         "seed": first.seed, "samples": first.samples, "sampler": used["sampler"],
         "steps": int(used["steps"]), "guidance": float(used["guidance"]),
         "audioHash": plans[0].target.audio.sha256 if plans[0].target.audio else "",
@@ -359,7 +361,8 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
 
     clock = time.perf_counter()
     loaded, model_hashes = load_checked_models(plans)
-    request = request_hash(plans, model_hashes, model_config_digests(loaded))
+    model_configs = model_config_digests(loaded)
+    request = request_hash(plans, model_hashes, model_configs)
     timings["load"] = time.perf_counter() - clock
 
     will_attach = attach or attach_to is not None
@@ -378,7 +381,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),
-                           layer_provenance(stage, plans, request, model_hashes, engine))
+                           layer_provenance(stage, plans, request, model_hashes, engine, model_configs))
         timings["write"] = time.perf_counter() - clock
 
     layers_written = [out] if written else []

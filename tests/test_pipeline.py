@@ -54,7 +54,8 @@ def test_result_lands_on_stage_frames_and_covers_audio(tmp_path, tiny_model, tcp
         np.testing.assert_allclose(box.GetRange().GetMin(), pts.min(0), atol=1e-7)
         np.testing.assert_allclose(box.GetRange().GetMax(), pts.max(0), atol=1e-7)
     prov = dict(result.customLayerData["difface"])
-    for key in ("toolVersion", "modelHash", "seed", "sampler", "steps", "guidance", "audioHash", "requestHash"):
+    for key in ("toolVersion", "modelHash", "modelConfigHash", "seed", "sampler", "steps", "guidance", "audioHash",
+                "requestHash"):
         assert key in prov
     assert_camel_case_with_one_audio_hash(prov)
     assert summary.attach_hint and summary.attached_to is None
@@ -89,7 +90,8 @@ def test_rerun_is_noop_and_force_rewrites(tmp_path, tiny_model):
 
 def test_a_new_default_in_the_models_json_reruns_the_shot(tmp_path, tiny_model):
     """The weights' hash alone would call the shot unchanged: the checkpoint JSON's sampling
-    defaults and audio encoder settings (the shipped Whisper window) are in the request hash too."""
+    defaults, audio encoder settings (the shipped Whisper window) and normalisation (a head
+    personalised by its spread) are in the request hash too."""
     import json
     import shutil
 
@@ -106,6 +108,12 @@ def test_a_new_default_in_the_models_json_reruns_the_shot(tmp_path, tiny_model):
     face.write_text(json.dumps(config))
     changed = _process(shot, model)
     assert changed.written and changed.request_hash != first.request_hash
+    head = model / "head.json"                 # a head personalised by its spread changes only its normalisation
+    config = json.loads(head.read_text())
+    config["normalisation"]["std"] = [2 * v for v in config["normalisation"]["std"]]
+    head.write_text(json.dumps(config))
+    spread = _process(shot, model)
+    assert spread.written and spread.request_hash != changed.request_hash
     shipped = load_models().face.sampling_config
     assert shipped["audio_encoder"]["config"]["window_s"] == 8.0 and shipped["defaults"]["guidance"] == 0.8
 
