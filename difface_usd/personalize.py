@@ -29,10 +29,10 @@ MIN_VAL_S = 1.0
 SUMMARY = "personalize.json"
 # How the head is personalised. "gain": its spread per axis, fitted to the takes (the base model's
 # head on the takes' own audio, its within-window variance against the takes'; the base weights
-# kept, the normalisation's std scaled): 6 s for a minute of takes and 3 numbers fitted.
-# "full": the whole head model fine-tuned on the takes (``steps``). Measured on the corpus
-# (docs/model_card.md, "Head personalisation"): the gain misses the ground truth's std by at most
-# 38% on any axis, the fine-tune by up to 102%; neither within 25% for every actor.
+# kept, the normalisation's std scaled): 3 numbers fitted. "full": the whole head model fine-tuned
+# on the takes (``steps``). Measured on the corpus from a minute of takes (docs/model_card.md,
+# "Head personalisation"): the gain within 25% of the actors' std on every axis for 5 of 6
+# actor-and-take pairs (worst +41%), the fine-tune for 3 of 6 (worst +102%), at 3-4x the time.
 HEAD_MODES = ("gain", "full")
 GAIN_SAMPLES = 3                  # head samples per take the gain is fitted on
 GAIN_RANGE = (0.2, 5.0)           # a fitted gain outside this is refused (a take with no head motion to speak of)

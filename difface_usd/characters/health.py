@@ -51,8 +51,8 @@ class SmoothChange:
         f = self.faces
         # only the points the patch's triangles touch are read: a 110k-point frame is not copied per step
         used = np.union1d(np.unique(f), patch)
-        self.near = np.full(len(rest), -1)
-        self.near[used] = np.arange(len(used))
+        self.row_of = np.full(len(rest), -1)
+        self.row_of[used] = np.arange(len(used))
         self.carried = carried[:, used]                                       # [S, U, 3] unrepaired
         self.edges = unique_edges(f)
         at_rest = TriangleHealth(rest, f)
@@ -68,14 +68,14 @@ class SmoothChange:
 
     def positions(self, x: np.ndarray) -> np.ndarray:
         """[S, U, 3] the poses with the change ``x`` added, at the points the patch's triangles
-        touch (``near`` maps a mesh point to its row)."""
+        touch (``row_of`` maps a mesh point to its row)."""
         out = self.carried.copy()
-        out[:, self.near[self.patch]] += np.matmul(self.knot_weights.transpose(1, 0, 2), x).transpose(1, 0, 2)
+        out[:, self.row_of[self.patch]] += np.matmul(self.knot_weights.transpose(1, 0, 2), x).transpose(1, 0, 2)
         return out
 
     def activate(self, x: np.ndarray) -> bool:
         """Add the terms that came near the rule at ``x``; True if any was added."""
-        p, f, e = self.positions(x), self.near[self.faces], self.near[self.edges]
+        p, f, e = self.positions(x), self.row_of[self.faces], self.row_of[self.edges]
         ratio = (cross(p[:, f[:, 1]] - p[:, f[:, 0]], p[:, f[:, 2]] - p[:, f[:, 0]]) * self.normal0).sum(-1) / self.area0
         r = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) / self.length0
         added = False
@@ -98,7 +98,7 @@ class SmoothChange:
             ok = local >= 0
             weights = np.zeros((len(verts), self.knot_weights.shape[2]))
             weights[ok] = self.knot_weights[poses[ok], local[ok]]
-            out[name] = (self.carried[poses, self.near[verts]], weights, np.where(ok, local, 0),
+            out[name] = (self.carried[poses, self.row_of[verts]], weights, np.where(ok, local, 0),
                          _selector(local, len(self.patch)))
         return out
 
