@@ -274,7 +274,7 @@ def model_config_digests(loaded: dict) -> dict[str, str]:
                                          sort_keys=True).encode()).hexdigest() for k, v in loaded.items()}
 
 
-def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict,
+def layer_provenance(stage, plans: list[Plan], request: str, model_hashes: dict, engine: dict, *,
                      model_configs: dict) -> dict:
     """customLayerData["difface"] of a result: the first target's settings, every target's engine record.
 
@@ -381,7 +381,7 @@ def process_stage(stage_path: str | os.PathLike, *, prims: list[str] | None = No
         timings["synthesize"] = time.perf_counter() - clock
         clock = time.perf_counter()
         write_result_layer(out, results, stage.GetTimeCodesPerSecond(),
-                           layer_provenance(stage, plans, request, model_hashes, engine, model_configs))
+                           layer_provenance(stage, plans, request, model_hashes, engine, model_configs=model_configs))
         timings["write"] = time.perf_counter() - clock
 
     layers_written = [out] if written else []
