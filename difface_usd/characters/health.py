@@ -10,8 +10,6 @@ solve it.
 """
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize
@@ -169,6 +167,7 @@ class TriangleHealth:
     below ``area`` of the rest area) and no edge outside [1/limit, limit] of its rest length."""
 
     def __init__(self, rest: np.ndarray, triangles: np.ndarray):
+        self._by_dtype: dict = {}
         corners = [rest[triangles[:, i]] for i in range(3)]
         self.triangles = triangles
         self.normal0 = cross(corners[1] - corners[0], corners[2] - corners[0])
@@ -186,10 +185,11 @@ class TriangleHealth:
         dtype = np.result_type(np.asarray(frames[:0]).dtype, np.float32)
         ratio = np.empty((len(frames), len(self.triangles)), dtype)
         factor = np.empty_like(ratio)
+        constants = self._constants(dtype)
 
         def chunk(start: int, stop: int) -> None:
             for n in range(start, stop):
-                self._measure_frame(np.asarray(frames[n], dtype), ratio[n], factor[n])
+                self._measure_frame(np.asarray(frames[n], dtype), ratio[n], factor[n], constants)
         map_chunks(chunk, len(frames), MEASURE_CHUNK)
         return ratio, factor
 
@@ -200,27 +200,30 @@ class TriangleHealth:
         dtype = np.result_type(np.asarray(frames[:0]).dtype, np.float32)
         near = np.empty((len(frames), len(self.triangles)), bool)
         breaking = np.zeros(len(frames), bool)
+        constants = self._constants(dtype)
 
         def chunk(start: int, stop: int) -> None:
             ratio, factor = np.empty(len(self.triangles), dtype), np.empty(len(self.triangles), dtype)
             for n in range(start, stop):
-                self._measure_frame(np.asarray(frames[n], dtype), ratio, factor)
+                self._measure_frame(np.asarray(frames[n], dtype), ratio, factor, constants)
                 np.less(ratio, area, out=near[n])
                 near[n] |= factor > limit
                 breaking[n] = bool((ratio <= 0.0).any() or (factor > rule).any())
         map_chunks(chunk, len(frames), MEASURE_CHUNK)
         return near, breaking
 
-    @functools.cache
     def _constants(self, dtype: np.dtype) -> dict:
-        """What every frame's measure reads, in the frames' precision."""
-        return {"corners": [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)],
-                "normal": self.normal0.T.astype(dtype), "area": self.area0.astype(dtype),
-                "inverse": (1.0 / self.length0 ** 2).T.astype(dtype)}
+        """What every frame's measure reads, in the frames' precision (kept on the instance: a
+        per-shot health is dropped with its shot)."""
+        key = np.dtype(dtype)
+        if key not in self._by_dtype:
+            self._by_dtype[key] = {"corners": [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)],
+                                   "normal": self.normal0.T.astype(key), "area": self.area0.astype(key),
+                                   "inverse": (1.0 / self.length0 ** 2).T.astype(key)}
+        return self._by_dtype[key]
 
-    def _measure_frame(self, frame: np.ndarray, ratio: np.ndarray, factor: np.ndarray) -> None:
-        """One frame [V, 3] into its rows ``ratio`` and ``factor`` [T] (their dtype)."""
-        k = self._constants(ratio.dtype)
+    def _measure_frame(self, frame: np.ndarray, ratio: np.ndarray, factor: np.ndarray, k: dict) -> None:
+        """One frame [V, 3] into its rows ``ratio`` and ``factor`` [T] (their dtype); ``k``: ``_constants``."""
         n0, area0, inverse = k["normal"], k["area"], k["inverse"]
         q = np.ascontiguousarray(frame.T)                                         # [3, V]
         a, b, c = (q.take(t, axis=1) for t in k["corners"])
