@@ -80,10 +80,8 @@ class FoldGuard:
         off = np.zeros(rest.shape, bool)
         for frame in frames:
             off |= frame != rest                   # reduced over the 3 components once, after the frames
-        moved = off.any(axis=1)
-        if moved[self.triangles].any(axis=1).all():
-            return self.health
-        return TriangleHealth(self.rest, self.triangles[moved[self.triangles].any(axis=1)])
+        moving = off.any(axis=1)[self.triangles].any(axis=1)
+        return self.health if moving.all() else TriangleHealth(self.rest, self.triangles[moving])
 
     def apply(self, frames: np.ndarray, *, fixed=(), ease: float = 0.0) -> Guarded:
         """``frames`` [N, V, 3] with each run of frames inside the margin that breaks the rule

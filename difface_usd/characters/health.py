@@ -48,7 +48,7 @@ class SmoothChange:
         self.faces = triangles[inside[triangles].any(axis=1)]
         f = self.faces
         # only the points the patch's triangles touch are read: a 110k-point frame is not copied per step
-        used = np.union1d(np.unique(f), patch)
+        used = np.union1d(f, patch)
         self.row_of = np.full(len(rest), -1)
         self.row_of[used] = np.arange(len(used))
         self.carried = carried[:, used]                                       # [S, U, 3] unrepaired
@@ -136,10 +136,10 @@ class SmoothChange:
         return value, grad
 
     def solve(self, x: np.ndarray, *, penalties: tuple[float, ...] = PENALTIES,
-              iterations: int = MAX_ITERATIONS, tolerance: float = TOLERANCE) -> np.ndarray:
+              iterations: int = MAX_ITERATIONS) -> np.ndarray:
         """The change from the start ``x``, the penalty weight raised through ``penalties``, at most
         ``iterations`` L-BFGS-B iterations a solve, each stopped early once a step lowers the
-        energy by less than ``tolerance`` of it (L-BFGS-B's ``ftol``)."""
+        energy by less than TOLERANCE of it (L-BFGS-B's ``ftol``)."""
         shape = x.shape
         self.activate(x)
         for mu in penalties:
@@ -150,7 +150,7 @@ class SmoothChange:
                 return fit + mu * pen, (g_fit + mu * g_pen).ravel()
             for _ in range(ACTIVATIONS):
                 x = minimize(energy, x.ravel(), jac=True, method="L-BFGS-B",
-                             options={"maxiter": iterations, "maxcor": 20, "ftol": tolerance, "gtol": 1e-12}).x.reshape(shape)
+                             options={"maxiter": iterations, "maxcor": 20, "ftol": TOLERANCE, "gtol": 1e-12}).x.reshape(shape)
                 if not self.activate(x):
                     break
         return x
