@@ -187,22 +187,28 @@ def _check_request(req: PersonalizeRequest) -> None:
         raise ModelError(f"--head-mode {req.head_mode!r}: expected one of {', '.join(HEAD_MODES)}")
 
 
-def _window_variance(track: np.ndarray, window: int) -> np.ndarray:
+def _window_variance(track: np.ndarray, window: int | None) -> np.ndarray:
     """[3] the sum over ``track``'s whole ``window``-frame windows (the track itself when shorter
-    than two) of each window's frames times its variance per axis, around the window's own mean."""
+    than two, or with no window) of each window's frames times its variance per axis, around the
+    window's own mean."""
     n = len(track)
-    spans = [(0, n)] if n < 2 * window else [(a, a + window) for a in range(0, n - window + 1, window)]
+    if window is None or n < 2 * window:
+        spans = [(0, n)]
+    else:
+        spans = [(a, a + window) for a in range(0, n - window + 1, window)]
     return sum(float(b - a) * np.var(track[a:b], axis=0, dtype=np.float64) for a, b in spans)
 
 
 def head_gain(base, clips, *, seed: int) -> np.ndarray:
     """[3] per axis, how much more (or less) the actor's head moves than the base head on the
     same audio: sqrt of the takes' pooled within-window variance over the base head's (its
-    defaults, GAIN_SAMPLES samples a take), windows of the head's sampling window."""
+    defaults, GAIN_SAMPLES samples a take), windows of the head's sampling window (``defaults.window``)."""
     from difface_usd.engine.api import Models, synthesize
+    from difface_usd.engine.long_lines import windowing
 
     head = base.head
-    window = int(head.config["defaults"].get("window") or 288)
+    plan = windowing(head.config)                 # the head's sampling window; a head sampled whole: each take whole
+    window = plan.window if plan else None
     generated, recorded = np.zeros(3), np.zeros(3)
     for clip in clips:
         samples = synthesize((clip.audio, clip.sample_rate), model=Models(head=head, source=base.source), seed=seed,
