@@ -396,3 +396,9 @@ def test_the_crease_blend_round_trips_through_the_overlay_and_is_checked_on_read
     layer.GetAttributeAtPath(f"{MESH}.difface:binding:creaseBlendWeights").default = Vt.FloatArray([2.0] * len(band))
     with pytest.raises(BindingError, match=f"{MESH}: its difface:binding:creaseBlend.* attributes are inconsistent"):
         read_binding(written.GetPrimAtPath(MESH))
+    spec = layer.GetPrimAtPath(MESH)                   # a hand-edited strength of another type
+    spec.RemoveProperty(spec.properties["difface:binding:creaseBlendStrength"])
+    Sdf.AttributeSpec(spec, "difface:binding:creaseBlendStrength", Sdf.ValueTypeNames.String).default = "strong"
+    with pytest.raises(BindingError, match=f"{MESH}: difface:binding:creaseBlendStrength is authored as string, "
+                                           "the schema's type is float"):
+        read_binding(written.GetPrimAtPath(MESH))

@@ -7,6 +7,7 @@ asset: the overlay then sublayers the asset (``wrap=True``) so it stands for the
 """
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -94,7 +95,7 @@ def author_binding(prim: Usd.Prim, binding: Binding) -> None:
 
 def _blink_repair(prim: Usd.Prim, n_vertices: int) -> BlinkRepair | None:
     """The stored blink repair, checked; None for a binding written before it existed."""
-    if prim.GetAttribute(attr_name("blinkRepairVertices")).Get() is None:
+    if _value(prim, "blinkRepairVertices") is None:
         return None
     knots = _array(prim, "blinkRepairKnots").astype(np.float64)
     vertices = _array(prim, "blinkRepairVertices").astype(np.int64)
@@ -112,11 +113,11 @@ def _blink_repair(prim: Usd.Prim, n_vertices: int) -> BlinkRepair | None:
 def _crease_blend(prim: Usd.Prim, mesh: CharacterMesh, binding: Binding) -> CreaseBlend | None:
     """The stored crease blend of ``binding``'s mesh, checked; None where there is none (or the
     binding was written before it existed)."""
-    if prim.GetAttribute(attr_name("creaseBlendVertices")).Get() is None:
+    if _value(prim, "creaseBlendVertices") is None:
         return None
     vertices = _array(prim, "creaseBlendVertices").astype(np.int64)
     weights = _array(prim, "creaseBlendWeights").astype(np.float64)
-    strength = prim.GetAttribute(attr_name("creaseBlendStrength")).Get()
+    strength = _value(prim, "creaseBlendStrength")
     if len(vertices) == 0 and len(weights) == 0:
         return None
     if (len(vertices) != len(weights) or not (0 <= vertices.min() and vertices.max() < mesh.n_vertices)
@@ -164,8 +165,28 @@ def write_binding_layer(asset: str | os.PathLike, prim_path: str, binding: Bindi
     return out
 
 
+@functools.cache
+def _schema_type(suffix: str) -> Sdf.ValueTypeName:
+    """The type ``usd_schemas/schema.usda`` gives ``difface:binding:<suffix>``."""
+    definition = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(names.BINDING_API)
+    return definition.GetSchemaAttributeSpec(attr_name(suffix)).typeName
+
+
+def _value(prim: Usd.Prim, suffix: str):
+    """The binding attribute's value (None where it is not authored), refused when its strongest
+    opinion is not of the schema's type (a hand-edited or foreign overlay: ``GetTypeName`` reports
+    the schema's type whatever is authored, ``Get`` returns what is)."""
+    attr = prim.GetAttribute(attr_name(suffix))
+    value = attr.Get()
+    authored = next(iter(attr.GetPropertyStack()), None)
+    if value is not None and authored is not None and authored.typeName != _schema_type(suffix):
+        raise BindingError(f"{prim.GetPath()}: {attr_name(suffix)} is authored as {authored.typeName}, the schema's "
+                           f"type is {_schema_type(suffix)}; run difface bind again")
+    return value
+
+
 def _array(prim: Usd.Prim, suffix: str) -> np.ndarray:
-    value = prim.GetAttribute(attr_name(suffix)).Get()
+    value = _value(prim, suffix)
     if value is None:
         raise BindingError(f"{prim.GetPath()}: {names.BINDING_API} lacks {attr_name(suffix)}; run difface bind again")
     return np.asarray(value)
@@ -186,7 +207,7 @@ def read_binding(prim: Usd.Prim) -> Binding | None:
     if not prim.HasAPI(names.BINDING_API):
         return None
     mesh = character_mesh(prim)
-    get = lambda suffix: prim.GetAttribute(attr_name(suffix)).Get()  # noqa: E731
+    get = functools.partial(_value, prim)
     _check_belongs(prim, mesh, int(get("vertexCount")), str(get("meshHash")))
     template = default_template()
     if str(get("templateHash")) != template.hash:
