@@ -141,12 +141,13 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
     moving = moves > 1e-6 * max(float(moves.max()), 1e-30)
     live = triangles[moving[triangles].any(axis=1)]
     check, check_closure = carried_poses("check")
-    health = TriangleHealth(rest, live)
     closed = np.stack([np.linalg.norm(carry(_one_eye(k))[0] - rest, axis=-1) for k in range(len(HEALED_TARGETS))])
     blinking = closed.max(axis=0) > 1e-6 * max(float(closed.max()), 1e-30)
-    # only triangles a blink moves: a fold elsewhere at a speech pose is the fold guard's (characters.folds)
-    near = health.breaking(np.concatenate([carried, check]), area=SEED_AREA, limit=SEED_LIMIT).any(axis=0)
-    seeds = live[near & blinking[live].any(axis=1)]
+    # only triangles a blink moves are measured: a fold elsewhere at a speech pose is the fold guard's
+    # (characters.folds)
+    live = live[blinking[live].any(axis=1)]
+    health = TriangleHealth(rest, live)
+    seeds = live[health.breaking(np.concatenate([carried, check]), area=SEED_AREA, limit=SEED_LIMIT).any(axis=0)]
     if len(seeds) == 0:
         return BlinkRepair.empty()
     adjacency = vertex_adjacency(triangles, len(rest))
@@ -168,7 +169,7 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
         repair = _repair(patch, owner[patch], x)
         fixed = check.copy()
         fixed[:, patch] += repair.offsets_at(check_closure)
-        breaking = health.breaking(fixed) & blinking[live].any(axis=1)       # [N, T]
+        breaking = health.breaking(fixed)                                    # [N, T]
         if not breaking.any():
             break
         seeds = live[breaking.any(axis=0)]

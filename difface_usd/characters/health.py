@@ -44,38 +44,46 @@ class SmoothChange:
         inside = np.zeros(len(rest), bool)
         inside[patch] = True
         self.patch = patch
-        self.knot_weights = knot_weights                                      # [S, P, J]
         self.faces = triangles[inside[triangles].any(axis=1)]
-        f = self.faces
-        # only the points the patch's triangles touch are read: a 110k-point frame is not copied per step
-        used = np.union1d(f, patch)
+        # only the points the patch's triangles touch are read (a 110k-point frame is not copied
+        # per step), the patch's own first: a change is added to a slice, not scattered
+        used = np.concatenate([patch, np.setdiff1d(self.faces, patch)])
         self.row_of = np.full(len(rest), -1)
         self.row_of[used] = np.arange(len(used))
-        self.carried = carried[:, used]                                       # [S, U, 3] unrepaired
-        self.edges = unique_edges(f)
-        at_rest = TriangleHealth(rest, f)
+        # [3, S, U] unrepaired, component-major: each step gathers its terms' corners per component
+        self.carried = np.ascontiguousarray(np.asarray(carried)[:, used].transpose(2, 0, 1), dtype=np.float64)
+        self.by_pose = np.ascontiguousarray(knot_weights.transpose(1, 0, 2))   # [P, S, J]
+        self.by_knot = np.ascontiguousarray(knot_weights.transpose(1, 2, 0))   # [P, J, S]
+        self.edges = unique_edges(self.faces)
+        at_rest = TriangleHealth(rest, self.faces)
         self.normal0, self.area0 = at_rest.normal0, at_rest.area0
         self.length0 = np.linalg.norm(rest[self.edges[:, 0]] - rest[self.edges[:, 1]], axis=1)
-        self.index = np.full(len(rest), -1)
-        self.index[patch] = np.arange(len(patch))
-        ends = _selector(self.index[self.edges[:, 0]], len(patch)).T - _selector(self.index[self.edges[:, 1]], len(patch)).T
+        index = np.full(len(rest), -1)
+        index[patch] = np.arange(len(patch))
+        ends = _selector(index[self.edges[:, 0]], len(patch)).T - _selector(index[self.edges[:, 1]], len(patch)).T
         self.smooth = (sp.diags(1.0 / self.length0) @ ends).tocsr()
         self.smooth_norm = float((1.0 / self.length0).sum())
         self.anchor, self.n_rest, self.scale = anchor[:, None], len(rest), scale
         self.tri_terms = self.edge_terms = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        self._terms = self._term_maps()
 
     def positions(self, x: np.ndarray) -> np.ndarray:
-        """[S, U, 3] the poses with the change ``x`` added, at the points the patch's triangles
-        touch (``row_of`` maps a mesh point to its row)."""
+        """[3, S, U] the poses with the change ``x`` added, at the points the patch's triangles
+        touch (``row_of`` maps a mesh point to its row; the patch's rows come first)."""
         out = self.carried.copy()
-        out[:, self.row_of[self.patch]] += np.matmul(self.knot_weights.transpose(1, 0, 2), x).transpose(1, 0, 2)
+        out[:, :, :len(self.patch)] += np.matmul(self.by_pose, x).transpose(2, 1, 0)
         return out
 
     def activate(self, x: np.ndarray) -> bool:
         """Add the terms that came near the rule at ``x``; True if any was added."""
         p, f, e = self.positions(x), self.row_of[self.faces], self.row_of[self.edges]
-        ratio = (cross(p[:, f[:, 1]] - p[:, f[:, 0]], p[:, f[:, 2]] - p[:, f[:, 0]]) * self.normal0).sum(-1) / self.area0
-        r = np.linalg.norm(p[:, e[:, 0]] - p[:, e[:, 1]], axis=-1) / self.length0
+        a = p[:, :, f[:, 0]]
+        u, v = p[:, :, f[:, 1]] - a, p[:, :, f[:, 2]] - a
+        n0 = self.normal0.T[:, None]
+        ratio = ((u[1] * v[2] - u[2] * v[1]) * n0[0] + (u[2] * v[0] - u[0] * v[2]) * n0[1]
+                 + (u[0] * v[1] - u[1] * v[0]) * n0[2]) / self.area0
+        d = p[:, :, e[:, 0]] - p[:, :, e[:, 1]]
+        r = np.sqrt((d * d).sum(axis=0)) / self.length0
         added = False
         for name, near in (("tri_terms", ratio < ACTIVE_AREA), ("edge_terms", (r > ACTIVE_LIMIT) | (r < 1.0 / ACTIVE_LIMIT))):
             old = np.zeros_like(near)
@@ -83,22 +91,19 @@ class SmoothChange:
             if (near & ~old).any():
                 setattr(self, name, np.nonzero(near | old))
                 added = True
-        self._corners = self._corner_maps()
+        self._terms = self._term_maps()
         return added
 
-    def _corner_maps(self) -> dict:
-        """Per corner of each active term: its pose, unrepaired point, knot weights, patch vertex map."""
+    def _term_maps(self) -> dict:
+        """What each step reads of the active terms: the rows of their corners in the poses
+        flattened [S * U] (the triangles' three, the edges' two, and all five joined, where each
+        term's gradient lands), rest normals [3, n], areas and edge lengths."""
         (ts, tt), (es, ee) = self.tri_terms, self.edge_terms
-        out = {}
-        for name, (poses, verts) in {"a": (ts, self.faces[tt, 0]), "b": (ts, self.faces[tt, 1]), "c": (ts, self.faces[tt, 2]),
-                                     "i": (es, self.edges[ee, 0]), "j": (es, self.edges[ee, 1])}.items():
-            local = self.index[verts]
-            ok = local >= 0
-            weights = np.zeros((len(verts), self.knot_weights.shape[2]))
-            weights[ok] = self.knot_weights[poses[ok], local[ok]]
-            out[name] = (self.carried[poses, self.row_of[verts]], weights, np.where(ok, local, 0),
-                         _selector(local, len(self.patch)))
-        return out
+        width = self.carried.shape[2]
+        tri = np.stack([ts * width + self.row_of[self.faces[tt, k]] for k in range(3)])
+        edge = np.stack([es * width + self.row_of[self.edges[ee, k]] for k in range(2)])
+        return {"tri": tri, "edge": edge, "all": np.concatenate([*tri, *edge]),
+                "normal": np.ascontiguousarray(self.normal0[tt].T), "area": self.area0[tt], "length": self.length0[ee]}
 
     def prior(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """Smooth over the mesh (edge-length weighted), small (the lid margin held), smooth over knots."""
@@ -115,25 +120,32 @@ class SmoothChange:
         return value / self.scale, grad / self.scale
 
     def penalty(self, x: np.ndarray) -> tuple[float, np.ndarray]:
-        corners = self._corners
-        point = {k: base + np.einsum("nj,njc->nc", w, x[local]) for k, (base, w, local, _) in corners.items()}
-        tt, ee = self.tri_terms[1], self.edge_terms[1]
-        u, v = point["b"] - point["a"], point["c"] - point["a"]
-        n0, area0 = self.normal0[tt], self.area0[tt]
-        low = np.maximum(MIN_AREA - (cross(u, v) * n0).sum(-1) / area0, 0.0)
-        coef = (-2.0 * low / area0)[:, None]
-        db, dc = coef * cross(v, n0), coef * cross(n0, u)
-        d = point["i"] - point["j"]
-        length = np.sqrt((d * d).sum(-1))
-        r = length / self.length0[ee]
+        """Squared violations of the margins by the active terms at ``x``, and their gradient:
+        the terms' corners gathered per component, each term's gradient summed back onto its
+        pose's points (``bincount``, in a fixed order: the same bits every run), then through the
+        knot weights onto the patch's changes."""
+        terms, (_, poses, width) = self._terms, self.carried.shape
+        y = self.positions(x).reshape(3, -1)
+        a, b, c = (y.take(rows, axis=1) for rows in terms["tri"])
+        u, v = b - a, c - a
+        n0, area0 = terms["normal"], terms["area"]
+        ratio = ((u[1] * v[2] - u[2] * v[1]) * n0[0] + (u[2] * v[0] - u[0] * v[2]) * n0[1]
+                 + (u[0] * v[1] - u[1] * v[0]) * n0[2]) / area0
+        low = np.maximum(MIN_AREA - ratio, 0.0)
+        coef = -2.0 * low / area0
+        db = coef * np.stack([v[1] * n0[2] - v[2] * n0[1], v[2] * n0[0] - v[0] * n0[2], v[0] * n0[1] - v[1] * n0[0]])
+        dc = coef * np.stack([n0[1] * u[2] - n0[2] * u[1], n0[2] * u[0] - n0[0] * u[2], n0[0] * u[1] - n0[1] * u[0]])
+        i, j = (y.take(rows, axis=1) for rows in terms["edge"])
+        d = i - j
+        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        r = length / terms["length"]
         over, under = np.maximum(r - LIMIT, 0.0), np.maximum(1.0 / LIMIT - r, 0.0)
-        dr = ((2.0 * over - 18.0 * under) / (length * self.length0[ee]))[:, None] * d
+        dr = ((2.0 * over - 18.0 * under) / (length * terms["length"])) * d
         value = float((low * low).sum() + (over * over).sum() + 9.0 * (under * under).sum())
-        grad = np.zeros_like(x)
-        for k, g in (("a", -db - dc), ("b", db), ("c", dc), ("i", dr), ("j", -dr)):
-            _, w, _, select = corners[k]
-            grad += (select @ (w[:, :, None] * g[:, None, :]).reshape(len(g), 3 * w.shape[1])).reshape(x.shape)
-        return value, grad
+        g = np.concatenate([-db - dc, db, dc, dr, -dr], axis=1)
+        summed = np.stack([np.bincount(terms["all"], weights=g[k], minlength=y.shape[1]) for k in range(3)])
+        on_patch = summed.reshape(3, poses, width)[:, :, :len(self.patch)].transpose(2, 1, 0)   # [P, S, 3]
+        return value, np.matmul(self.by_knot, on_patch)
 
     def solve(self, x: np.ndarray, *, penalties: tuple[float, ...] = PENALTIES,
               iterations: int = MAX_ITERATIONS) -> np.ndarray:
