@@ -120,10 +120,10 @@ def guard_folds(result: np.ndarray, plan, shot) -> tuple[np.ndarray, dict | None
     guard = FoldGuard.for_binding(plan.binding, fan_triangles(face.face_counts, face.face_indices))
     fixed = pasted_frames(part)
     ease = _key_radius(shot.tcps)                        # as the keys are eased in (blend_keys)
-    runs = [guard.apply(sample, fixed=fixed, ease=ease) for sample in result]
+    # ``result`` is the pipeline's own array (face_on_stage stacks a new one): guarded in place
+    runs = [guard.apply(sample, fixed=fixed, ease=ease, in_place=True) for sample in result]
     times = shot.times
     record = {"frames": times[sorted({f for r in runs for f in r.frames})],           # float arrays: double[]
               "unresolved": times[sorted({f for r in runs for f in r.unresolved})],   # in the layer, empty too
               "maxChange": float(np.float32(max(r.max_change for r in runs)))}
-    unchanged = all(run.points is sample for run, sample in zip(runs, result))
-    return (result if unchanged else np.stack([r.points for r in runs])), record
+    return result, record

@@ -278,6 +278,10 @@ def test_the_fold_guard_unfolds_a_folding_take_smoothly_and_leaves_the_rest(styl
     motion = np.linalg.norm(np.diff(frames[:12].astype(np.float64), axis=0), axis=-1).max(axis=1)
     assert (step <= 1.5 * motion).all() and 0 < out.max_change < 0.3 * np.ptp(c.points, axis=0).max()
     np.testing.assert_array_equal(guard.apply(frames, fixed=[12]).points, out.points)
+    own = frames.copy()                                                       # in place: the same bits, in the given array
+    again = guard.apply(own, fixed=[12], in_place=True)
+    assert again.points is own and again.frames == out.frames
+    np.testing.assert_array_equal(own, out.points)
 
 
 def test_the_fold_guard_leaves_a_take_that_keeps_clear_of_folding_alone(stylised):

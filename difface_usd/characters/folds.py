@@ -83,11 +83,13 @@ class FoldGuard:
         moving = off.any(axis=1)[self.triangles].any(axis=1)
         return self.health if moving.all() else TriangleHealth(self.rest, self.triangles[moving])
 
-    def apply(self, frames: np.ndarray, *, fixed=(), ease: float = 0.0) -> Guarded:
+    def apply(self, frames: np.ndarray, *, fixed=(), ease: float = 0.0, in_place: bool = False) -> Guarded:
         """``frames`` [N, V, 3] with each run of frames inside the margin that breaks the rule
         somewhere guarded; ``fixed``: frame ids left exactly as they are (keyframes, kept frames),
         the change eased out toward them over ``ease`` frames (raised cosine): a key that folds
-        is met without a pop, its neighbours following it."""
+        is met without a pop, its neighbours following it. ``in_place``: the changed frames are
+        written into ``frames`` itself (a caller that owns them: a 110k-point shot is 225 MB
+        a sample, and the guard changes a few frames of it)."""
         health = self._moving_in(frames)
         triangles = health.triangles
         near, breaking = health.scan(frames, area=MIN_AREA, limit=LIMIT, rule=RULE)    # [N, T], [N]
@@ -95,7 +97,8 @@ class FoldGuard:
         todo = _runs_breaking(near.any(axis=1), breaking & near.any(axis=1))
         if len(todo) == 0:
             return Guarded(frames, (), (), 0.0)
-        out = frames.copy()
+        given = frames[todo]                            # the frames as they came (a copy), [len(todo), V, 3]
+        out = frames if in_place else frames.copy()
         # one patch for the whole shot: neighbouring frames change the same vertices
         region = grow_rings(np.unique(triangles[near[todo].any(axis=0)]), self.adjacency, RINGS) & self.moving
         pending = todo
@@ -103,7 +106,7 @@ class FoldGuard:
             patch, x, previous = np.flatnonzero(region), None, None
             local = TriangleHealth(self.rest, self.triangles[np.isin(self.triangles, patch).any(axis=1)])
             for f in pending:
-                frame = np.asarray(frames[f], np.float64)
+                frame = np.asarray(given[np.searchsorted(todo, f)], np.float64)
                 # a run's next frame starts from the frame before's change, at the final penalty; where
                 # that leaves it breaking the rule (the frame moved too far), it is solved from scratch
                 x = self._solve(frame, patch, x if previous == f - 1 else None)
@@ -117,9 +120,9 @@ class FoldGuard:
             region |= grow_rings(np.unique(triangles[breaking.any(axis=0)]), self.adjacency, RINGS) & self.moving
         if fixed and ease > 0:
             weight = _eased(len(frames), sorted(fixed), ease)[todo]
-            out[todo] = (frames[todo] + weight[:, None, None] * (out[todo].astype(np.float64) - frames[todo])).astype(out.dtype)
+            out[todo] = (given + weight[:, None, None] * (out[todo].astype(np.float64) - given)).astype(out.dtype)
             pending = todo[health.breaking(out[todo], limit=RULE).any(axis=1)]
-        change = np.linalg.norm(out[todo].astype(np.float64) - frames[todo], axis=-1).max()
+        change = np.linalg.norm(out[todo].astype(np.float64) - given, axis=-1).max()
         return Guarded(out, tuple(int(f) for f in todo), tuple(int(f) for f in pending), float(change))
 
     def _solve(self, frame: np.ndarray, patch: np.ndarray, start: np.ndarray | None) -> np.ndarray:

@@ -200,27 +200,37 @@ class TriangleHealth:
         constants = self._constants(dtype)
 
         def chunk(start: int, stop: int) -> None:
+            shortest = np.empty(len(self.triangles), dtype)
             for n in range(start, stop):
-                self._measure_frame(np.asarray(frames[n], dtype), ratio[n], factor[n], constants)
+                self._measure_frame(np.asarray(frames[n], dtype), ratio[n], factor[n], shortest, constants)
+                np.maximum(shortest, 1e-30, out=shortest)
+                np.divide(1.0, shortest, out=shortest)
+                np.maximum(factor[n], shortest, out=factor[n])
+                np.sqrt(factor[n], out=factor[n])
         map_chunks(chunk, len(frames), MEASURE_CHUNK)
         return ratio, factor
 
     def scan(self, frames: np.ndarray, *, area: float, limit: float, rule: float) -> tuple[np.ndarray, np.ndarray]:
         """(near [N, T]: oriented area under ``area`` of rest or an edge factor past ``limit``;
         [N]: the frames where a triangle breaks the rule, a flip or an edge factor past ``rule``)
-        for ``frames`` [N, V, 3]: ``measure`` reduced in its threads, so no [N, T] figures are kept."""
+        for ``frames`` [N, V, 3]: ``measure``'s figures compared in its threads, as squared edge
+        factors (no square root, no reciprocal), so no [N, T] figures are kept."""
         dtype = np.result_type(np.asarray(frames[:0]).dtype, np.float32)
         near = np.empty((len(frames), len(self.triangles)), bool)
         breaking = np.zeros(len(frames), bool)
         constants = self._constants(dtype)
+        stretch, squash = dtype.type(limit * limit), dtype.type(1.0 / (limit * limit))
 
         def chunk(start: int, stop: int) -> None:
-            ratio, factor = np.empty(len(self.triangles), dtype), np.empty(len(self.triangles), dtype)
+            ratio, longest, shortest = (np.empty(len(self.triangles), dtype) for _ in range(3))
+            flag = np.empty(len(self.triangles), bool)
             for n in range(start, stop):
-                self._measure_frame(np.asarray(frames[n], dtype), ratio, factor, constants)
+                self._measure_frame(np.asarray(frames[n], dtype), ratio, longest, shortest, constants)
+                breaking[n] = bool(ratio.min(initial=1.0) <= 0.0 or longest.max(initial=1.0) > rule * rule
+                                   or shortest.min(initial=1.0) < 1.0 / (rule * rule))
                 np.less(ratio, area, out=near[n])
-                near[n] |= factor > limit
-                breaking[n] = bool((ratio <= 0.0).any() or (factor > rule).any())
+                near[n] |= np.greater(longest, stretch, out=flag)
+                near[n] |= np.less(shortest, squash, out=flag)
         map_chunks(chunk, len(frames), MEASURE_CHUNK)
         return near, breaking
 
@@ -230,13 +240,15 @@ class TriangleHealth:
         key = np.dtype(dtype)
         if key not in self._by_dtype:
             self._by_dtype[key] = {"corners": [np.ascontiguousarray(self.triangles[:, k]) for k in range(3)],
-                                   "normal": self.normal0.T.astype(key), "area": self.area0.astype(key),
+                                   "normal": (self.normal0 / self.area0[:, None]).T.astype(key),
                                    "inverse": (1.0 / self.length0 ** 2).T.astype(key)}
         return self._by_dtype[key]
 
-    def _measure_frame(self, frame: np.ndarray, ratio: np.ndarray, factor: np.ndarray, k: dict) -> None:
-        """One frame [V, 3] into its rows ``ratio`` and ``factor`` [T] (their dtype); ``k``: ``_constants``."""
-        n0, area0, inverse = k["normal"], k["area"], k["inverse"]
+    @staticmethod
+    def _measure_frame(frame: np.ndarray, ratio: np.ndarray, longest: np.ndarray, shortest: np.ndarray, k: dict) -> None:
+        """One frame [V, 3] into its rows [T] (their dtype): ``ratio`` (oriented area / rest area),
+        ``longest`` and ``shortest`` (the squared edge length factors); ``k``: ``_constants``."""
+        n0, inverse = k["normal"], k["inverse"]                                   # n0: rest normal / rest area
         q = np.ascontiguousarray(frame.T)                                         # [3, V]
         a, b, c = (q.take(t, axis=1) for t in k["corners"])
         w = c - b
@@ -246,22 +258,17 @@ class TriangleHealth:
         np.multiply(u[1] * v[2] - u[2] * v[1], n0[0], out=ratio)
         ratio += (u[2] * v[0] - u[0] * v[2]) * n0[1]
         ratio += (u[0] * v[1] - u[1] * v[0]) * n0[2]
-        ratio /= area0
-        longest = shortest = None
-        for e, inv in ((u, inverse[0]), (w, inverse[1]), (v, inverse[2])):
+        for i, (e, inv) in enumerate(((u, inverse[0]), (w, inverse[1]), (v, inverse[2]))):
             change = e[0] * e[0]
             change += e[1] * e[1]
             change += e[2] * e[2]
             change *= inv
-            if longest is None:
-                longest, shortest = change, change.copy()
+            if i == 0:
+                np.copyto(longest, change)
+                np.copyto(shortest, change)
             else:
                 np.maximum(longest, change, out=longest)
                 np.minimum(shortest, change, out=shortest)
-        np.maximum(shortest, 1e-30, out=shortest)
-        np.divide(1.0, shortest, out=shortest)
-        np.maximum(longest, shortest, out=factor)
-        np.sqrt(factor, out=factor)
 
     def breaking(self, frames: np.ndarray, *, area: float = 0.0, limit: float = 3.0) -> np.ndarray:
         """[N, T] bool: which triangles break the rule at each of ``frames`` [N, V, 3]."""
