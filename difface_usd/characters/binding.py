@@ -102,7 +102,8 @@ class Binding:
     @functools.cached_property
     def _operator(self) -> tuple[np.ndarray, sp.csr_matrix, sp.csr_matrix]:
         """(corner ids [3, T] of the template triangles whose frames are needed, ``A`` averaging
-        them onto the template vertices whose turn is read, the sparse map ``[B | S]``): ``B``
+        them onto the template vertices whose turn is read, the sparse map ``W [B | S]``): ``W``
+        the vertices' weights (a resting row has no entries), ``B``
         blends corner motion; ``S`` blends the vertices' frame turns ``dR`` applied to each vertex's
         offset ``q`` from the template (``sum_k s_k dR_k q``, ``s`` from ``_spread``). Offsets under
         TURN_MIN are left out: turning them moves a point by less than ``|dR| TURN_MIN`` (under
@@ -125,8 +126,9 @@ class Binding:
         cols = 3 * np.searchsorted(turning, entry.col)[:, None] + np.arange(3)
         turn = sp.csr_matrix((values.ravel(), (np.repeat(moving[entry.row], 3), cols.ravel())),
                              shape=(self.vertex_count, 3 * len(turning)))
-        return (np.ascontiguousarray(faces[needed].T), average.tocsr().astype(np.float32),
-                sp.hstack([self._corners, turn]).tocsr().astype(np.float32))
+        operator = (sp.diags(self.weights) @ sp.hstack([self._corners, turn])).tocsr()
+        operator.eliminate_zeros()
+        return (np.ascontiguousarray(faces[needed].T), average.tocsr().astype(np.float32), operator.astype(np.float32))
 
     def _spread(self, moving: np.ndarray, q: np.ndarray) -> sp.csr_matrix:
         """[M, Vt] weights of the template vertices whose turns turn each offset: the vertex's
@@ -189,20 +191,19 @@ class Binding:
 
     @functools.cached_property
     def _rest32(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(character rest [Vc, 3], weights [Vc, 1, 1], template rest [Vt, 3]) in float32, as each chunk adds them."""
-        return (self.rest.astype(np.float32), self.weights.astype(np.float32)[:, None, None],
-                self.template_points.astype(np.float32))
+        """(character rest [Vc, 3], template rest [Vt, 3]) in float32, as each chunk adds them."""
+        return self.rest.astype(np.float32), self.template_points.astype(np.float32)
 
     @functools.cached_property
     def _rest_frames(self) -> np.ndarray:
         """[T, 3, 3] orthonormal frames of the template triangles ``_operator`` reads, at rest."""
         corners = self._operator[0]
-        return _orthonormal_frames(self._rest32[2][:, None], corners)[:, 0]
+        return _orthonormal_frames(self._rest32[1][:, None], corners)[:, 0]
 
     def _transfer_chunk(self, flat: np.ndarray, out: np.ndarray) -> None:
         """``transfer`` of template frames ``flat [C, Vt, 3]`` into ``out [C, Vc, 3]`` (no repair)."""
         corners, average, operator = self._operator
-        rest, weights, template = self._rest32
+        rest, template = self._rest32
         to_character = (self.similarity.rotation / self.similarity.scale).astype(np.float32)   # v @ this
         vt, nt = len(template), average.shape[0]
         d = (flat - self.template_points).astype(np.float32).transpose(1, 0, 2)              # [Vt, C, 3]
@@ -210,17 +211,18 @@ class Binding:
         live = np.flatnonzero((d != 0).any(axis=(1, 2))[corners].any(axis=0))   # the others do not turn
         frames = self._rest_frames[live]
         change = _orthonormal_frames(template[:, None] + d, corners[:, live]) - frames[:, None]   # [L, C, 3, 3]
-        turn = change[..., 0, None] * frames[:, None, None, :, 0]                            # F'F^T - I
-        for k in (1, 2):
-            turn += change[..., k, None] * frames[:, None, None, :, k]
+        # F'F^T - I as (F' - F) F^T: exactly zero at rest; einsum's optimised path orders the loops 3x faster
+        turn = np.einsum("lcik,ljk->lcij", change, frames, optimize=True)
         turn = (average[:, live] @ turn.reshape(len(live), 9 * c)).reshape(nt, c, 3, 3)
         turn = turn.transpose(0, 3, 1, 2) @ to_character                        # [turning, j, C, out]
         rhs = np.concatenate([(d @ to_character).reshape(vt, 3 * c), turn.reshape(3 * nt, 3 * c)])
         moved = (operator @ rhs).reshape(self.vertex_count, c, 3)
-        moved *= weights
         if self.crease_blend:
             self.crease_blend.apply(moved)
-        out[...] = moved.transpose(1, 0, 2)       # in place: a 100k-point chunk's temporaries cost more than its product
+        # in place (a 100k-point chunk's temporaries cost more than its product), each point's 12 bytes
+        # moved as one item: numpy copies an inner axis of 3 floats 2x slower
+        point = np.dtype((np.void, 12))
+        out.view(point)[..., 0] = moved.view(point)[..., 0].T
         out += rest
 
     def to_template(self, character_points: np.ndarray) -> np.ndarray:
