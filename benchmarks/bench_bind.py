@@ -9,6 +9,8 @@ bundled demo line at DDIM-10: a moving face, since the transfer skips what rests
 the fold guard took (``transferSeconds``, ``foldGuardSeconds``: every call inside a run, timed;
 ``restSeconds``: the rest, the time issue 9 measures against) and of their share of the rest
 (``transferShare``; ``transferAndGuardShare`` with the guard), and what the fold guard did.
+``blinkRepairCheck``: what the blink repair leaves breaking on its own check poses
+(``characters.blinks.repair_check``).
 """
 from __future__ import annotations
 
@@ -93,6 +95,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="--process: runs of `difface process`, medians printed")
     args = parser.parse_args()
     from difface_usd.characters import CharacterMesh, bind, make
+    from difface_usd.characters.blinks import repair_check
     from difface_usd.characters.folds import FoldGuard
     from difface_usd.engine.api import synthesize
     from difface_usd.shipped import DATA_DIR
@@ -117,7 +120,8 @@ def main() -> None:
                         "bindSeconds": round(seconds, 2),
                         "transferMsPerFrame": round((middle - started) * ms, 2),
                         "foldGuardMsPerFrame": round((time.perf_counter() - middle) * ms, 2),
-                        "faceMedianMm": binding.residuals_mm["faceMedian"]}
+                        "faceMedianMm": binding.residuals_mm["faceMedian"],
+                        "blinkRepairCheck": repair_check(binding, mesh.triangles)}
         if args.process:
             with tempfile.TemporaryDirectory() as tmp:
                 report[size].update(process_demo(character, Path(tmp), repeat=args.repeat))

@@ -224,6 +224,21 @@ def test_the_blink_repair_keeps_the_stylised_eye_corners_from_folding(stylised):
     assert _healthy(c.points, b.transfer(mixed[None]), faces)
 
 
+def test_repair_check_counts_what_the_repair_leaves_on_its_check_poses(stylised):
+    """The stylised head's repair clears its check poses; the same binding without it breaks
+    triangles a blink moves there, and only those count (a triangle no eye moves is not one)."""
+    from dataclasses import replace
+
+    from difface_usd.characters.blinks import CHECK_POSES, repair_check
+
+    c, b = stylised
+    repaired, bare = repair_check(b, c.faces), repair_check(replace(b, blink_repair=None), c.faces)
+    assert repaired == {"blinkTriangles": bare["blinkTriangles"], "trianglesBreaking": 0, "posesBreaking": 0,
+                        "poses": CHECK_POSES}
+    assert 0 < bare["trianglesBreaking"] < bare["blinkTriangles"] < len(c.faces)
+    assert 0 < bare["posesBreaking"] <= CHECK_POSES
+
+
 def test_the_blink_repair_leaves_open_eyes_and_rest_untouched(stylised):
     c, b = stylised
     np.testing.assert_array_equal(b.transfer(default_head().points), c.points)

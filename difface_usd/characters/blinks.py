@@ -141,7 +141,7 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
     moving = moves > 1e-6 * max(float(moves.max()), 1e-30)
     live = triangles[moving[triangles].any(axis=1)]
     check, check_closure = carried_poses("check")
-    closed = np.stack([np.linalg.norm(carry(_one_eye(k))[0] - rest, axis=-1) for k in range(len(HEALED_TARGETS))])
+    closed = _eye_motion(rest=rest, carry=carry)
     blinking = closed.max(axis=0) > 1e-6 * max(float(closed.max()), 1e-30)
     # only triangles a blink moves are measured: a fold elsewhere at a speech pose is the fold guard's
     # (characters.folds)
@@ -177,6 +177,25 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
         worst = np.argsort(-broken, kind="stable")[:min(ADDED_POSES, int((broken > 0).sum()))]
         carried, closure = np.concatenate([carried, check[worst]]), np.concatenate([closure, check_closure[worst]])
     return repair
+
+
+def repair_check(binding, triangles: np.ndarray) -> dict:
+    """How a bound character's blink repair does on the poses it is checked on (``blink_poses("check")``):
+    of its triangles a closing eye moves (``triangles`` with a moving corner and a blinking one),
+    how many break the rule at some pose and at how many poses. What is left, the fold guard
+    unfolds at process time; ``benchmarks/bench_bind.py`` prints it."""
+    rest = np.asarray(binding.rest, np.float64)
+    closed = _eye_motion(rest=rest, carry=lambda poses: binding.transfer(poses, repaired=False))
+    blinking = closed.max(axis=0) > 1e-6 * max(float(closed.max()), 1e-30)
+    live = triangles[(binding.weights > 0)[triangles].any(axis=1) & blinking[triangles].any(axis=1)]
+    breaking = TriangleHealth(rest, live).breaking(binding.transfer(blink_poses("check")[0]))
+    return {"blinkTriangles": len(live), "trianglesBreaking": int(breaking.any(axis=0).sum()),
+            "posesBreaking": int(breaking.any(axis=1).sum()), "poses": CHECK_POSES}
+
+
+def _eye_motion(*, rest: np.ndarray, carry) -> np.ndarray:
+    """[K, V] how far each eye's full closure alone (HEALED_TARGETS order) carries each point."""
+    return np.stack([np.linalg.norm(carry(_one_eye(k))[0] - rest, axis=-1) for k in range(len(HEALED_TARGETS))])
 
 
 def _one_eye(k: int) -> np.ndarray:
