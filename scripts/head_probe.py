@@ -1,7 +1,7 @@
 """Where the head model's rotation bias comes from, measured (issue 13).
 
     .venv/bin/python scripts/head_probe.py --data /work/corpus [--model DIR] [--limit 20] [--out FILE.json]
-        [--only splits,gain,trajectory,long,actors] [--long-seconds 60,600]
+        [--only splits,gain,trajectory,long,actors,voices,pieces] [--long-seconds 60,600]
 
 Prints and writes (``--out``) four measurements:
 
@@ -15,6 +15,11 @@ Prints and writes (``--out``) four measurements:
 * ``trajectory``: mean (normalised units) of x_t and of the predicted x0 along a DDPM-500 chain.
 * ``long``: per-minute mean rotation on lines of test-split speech joined to ``--long-seconds``.
 * ``actors`` (only when asked for): the ground truth's per-axis std of each actor.
+* ``voices`` (only when asked for): per actor of every split, the generated head's per-axis std
+  beside the ground truth's on ``--limit`` of its clips (default sampling, seed = clip index), the
+  actor's head style from the corpus manifest where there is one, and the generated std on the
+  same clips with the audio at half and twice the level: does the model read an actor's style off
+  its voice, and does the unseen voice's spread follow its level?
 * ``pieces`` (only when asked for): each 15 s piece of the 60 s line sampled on its own.
 """
 from __future__ import annotations
@@ -119,6 +124,47 @@ def actor_spread(data: str) -> dict:
     return {k: [round(float(v), 2) for v in np.mean(stds, axis=0)] for k, stds in sorted(per_actor.items())}
 
 
+LEVELS = (0.5, 2.0)       # ``voices``: audio gains the unseen voice is also sampled at
+
+
+def voice_spread(models, data: str, limit: int) -> dict:
+    """Per actor (``split/actor``): the mean over ``limit`` clips of the generated and ground-truth
+    per-axis std (degrees), the style's ``head_amplitude`` / ``head_drift`` (corpus manifest), and
+    for unseen-voice actors the generated std at each of LEVELS."""
+    from pathlib import Path
+
+    from difface_usd.engine.api import synthesize
+
+    manifest = Path(data) / "manifest.json"
+    styles = json.loads(manifest.read_text())["actors"] if manifest.is_file() else {}
+    dataset = open_dataset(data, split="all")
+    clips: dict[str, list[int]] = {}
+    for i in range(len(dataset)):
+        clip = dataset[i]
+        clips.setdefault(f"{clip.meta['split']}/{clip.subject}", []).append(i)
+
+    def spread(clip, index: int, gain: float = 1.0) -> np.ndarray:
+        audio = (clip.audio * gain).astype(np.float32)
+        head = synthesize((audio, clip.sample_rate), model=models, seed=index, parts=("head",)).head[0]
+        return metrics.head_statistics(head.astype(np.float64), clip.fps)["std"]
+
+    out = {}
+    for key, ids in sorted(clips.items()):
+        chosen = [dataset[i] for i in ids[:limit]]
+        style = styles.get(key.split("/")[1], {}).get("style", {})
+        row = {"clips": len(chosen),
+               "generated": np.mean([spread(c, i) for c, i in zip(chosen, ids)], axis=0).round(2).tolist(),
+               "ground_truth": np.mean([metrics.head_statistics(c.head, c.fps)["std"] for c in chosen], axis=0).round(2).tolist(),
+               "head_amplitude": style.get("head_amplitude"), "head_drift": style.get("head_drift")}
+        if key.startswith("unseen_voice/"):
+            for gain in LEVELS:
+                row[f"generated_at_gain_{gain:g}"] = np.mean([spread(c, i, gain) for c, i in zip(chosen, ids)],
+                                                              axis=0).round(2).tolist()
+        out[key] = row
+        print("voice", key, json.dumps(row), flush=True)
+    return out
+
+
 def pieces_alone(models, data: str, seconds: float = 60.0, piece_s: float = 15.0) -> list[dict]:
     """Each ``piece_s`` piece of the joined ``seconds`` test line sampled alone: per-axis mean and std
     (degrees), to compare with the same piece's window mean inside the long line (``long``)."""
@@ -176,6 +222,8 @@ def main(argv=None) -> int:
     if "actors" in only:
         result["actors"] = actor_spread(args.data)
         print("actors", json.dumps(result["actors"]), flush=True)
+    if "voices" in only:
+        result["voices"] = voice_spread(models, args.data, args.limit)
     if "splits" in only:
         result["splits"] = {split: split_stats(models, args.data, split, args.limit, args.variants.split(","))
                             for split in ("test", "unseen_voice")}
