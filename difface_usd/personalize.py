@@ -100,13 +100,24 @@ def _check_out(out: Path, style: str | None) -> None:
         raise OutputError(f"{out}: exists and is not a folder")
     if not out.parent.is_dir():
         raise OutputError(f"{out}: folder {out.parent} does not exist")
-    from difface_usd.engine.checkpoints import PARTS
-    resumable = any((out / f"{part}.train_state.safetensors").is_file() for part in PARTS)
-    if out.is_dir() and any(out.iterdir()) and not resumable:
+    if out.is_dir() and any(out.iterdir()) and not _earlier_run(out):
         raise OutputError(f"{out}: is not empty and holds no personalize run to resume; choose a new --out")
     saved = out / "face.json"
     if style is not None and saved.is_file() and json.loads(saved.read_text()).get("styles", [None])[-1:] != [style]:
         raise OutputError(f"{out}: holds a personalize run of another style; choose a new --out or its --name")
+
+
+def _earlier_run(out: Path) -> bool:
+    """``out`` holds what a personalize run writes: a training state to resume, or a head with a
+    fitted spread (``--head-mode gain``, which a rerun fits again to the same bits)."""
+    from difface_usd.engine.checkpoints import PARTS
+
+    if any((out / f"{part}.train_state.safetensors").is_file() for part in PARTS):
+        return True
+    try:
+        return "personalisation" in json.loads((out / "head.json").read_text())
+    except (OSError, ValueError, TypeError):
+        return False
 
 
 def _copy_part(base, part: str, out: Path) -> None:

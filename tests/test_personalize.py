@@ -231,6 +231,10 @@ def test_the_head_gain_gives_the_base_head_the_takes_spread(tmp_path, tiny_model
     recorded = np.var(train.head[:n], axis=0)
     np.testing.assert_allclose(spread["tuned"], recorded, rtol=1e-3)
     np.testing.assert_allclose(spread["tuned"], spread["base"] * np.square(summary.head_gain), rtol=1e-3)
+    written = digest_files(out)                       # a rerun into its own folder (a farm retry): the same bits
+    (out / "personalize.json").unlink()
+    again = personalize(PersonalizeRequest([str(take)], str(out), base=str(tiny_model), parts=("head",)))
+    assert again.head_gain == summary.head_gain and digest_files(out) == written
     with pytest.raises(ModelError, match="--head-mode 'wild'"):
         personalize(PersonalizeRequest([str(take)], str(tmp_path / "bad"), base=str(tiny_model), parts=("head",),
                                        head_mode="wild"))
