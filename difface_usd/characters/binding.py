@@ -157,6 +157,11 @@ class Binding:
         return (sp.diags(1.0 - mix) @ corners + sp.diags(mix) @ gauss).tocsr()
 
     @functools.cached_property
+    def rest_mm(self) -> np.ndarray:
+        """[Vc, 3] the character's rest points in template space, millimetres (the crease blend's units)."""
+        return self.similarity.apply(self.rest) * 1000.0
+
+    @functools.cached_property
     def _skin_vertices(self) -> np.ndarray:
         """[Vt] bool: the template's connected part the character is bound to (not eyes or teeth)."""
         labels = component_labels(self.template_faces, len(self.template_points))
@@ -400,7 +405,7 @@ def bind(mesh: CharacterMesh, *, landmarks: dict[str, int] | None = None,
                       pivot=pivot, regions=regions, residuals_mm=residuals)
     torn = torn_points(binding, mesh.triangles)
     if len(torn):
-        band, band_weights = crease_band(rest_mm=similarity.apply(mesh.points) * 1000.0, triangles=mesh.triangles,
+        band, band_weights = crease_band(rest_mm=binding.rest_mm, triangles=mesh.triangles,
                                          torn=torn, moving=weights > 0)
         binding = replace(binding, crease_blend=CreaseBlend.for_binding(binding, mesh.triangles, vertices=band,
                                                                         weights=band_weights))

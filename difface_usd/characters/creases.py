@@ -54,7 +54,7 @@ class CreaseBlend:
                     strength: float = STRENGTH) -> "CreaseBlend":
         """The blend of ``binding``'s mesh (its ``triangles``) on the band ``vertices``."""
         return cls(np.asarray(vertices, np.int64), np.asarray(weights, np.float64), float(strength),
-                   binding.similarity.apply(binding.rest) * 1000.0, np.asarray(triangles))
+                   binding.rest_mm, np.asarray(triangles))
 
     def __bool__(self) -> bool:
         return len(self.vertices) > 0
