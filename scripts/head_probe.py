@@ -18,8 +18,10 @@ Prints and writes (``--out``) four measurements:
 * ``voices`` (only when asked for): per actor of every split, the generated head's per-axis std
   beside the ground truth's on ``--limit`` of its clips (default sampling, seed = clip index), the
   actor's head style from the corpus manifest where there is one, and the generated std on the
-  same clips with the audio at half and twice the level: does the model read an actor's style off
-  its voice, and does the unseen voice's spread follow its level?
+  same clips with the audio at half and twice the level, and (actors of the held-out splits) the
+  ground truth made again with the training actors' average head style: does the model read an
+  actor's style off its voice, does the unseen voice's spread follow its level, and what would a
+  head that moved every voice like the average actor score?
 * ``pieces`` (only when asked for): each 15 s piece of the 60 s line sampled on its own.
 """
 from __future__ import annotations
@@ -130,7 +132,11 @@ LEVELS = (0.5, 2.0)       # ``voices``: audio gains the unseen voice is also sam
 def voice_spread(models, data: str, limit: int) -> dict:
     """Per actor (``split/actor``): the mean over ``limit`` clips of the generated and ground-truth
     per-axis std (degrees), the style's ``head_amplitude`` / ``head_drift`` (corpus manifest), and
-    for unseen-voice actors the generated std at each of LEVELS."""
+    for unseen-voice actors the generated std at each of LEVELS. For the actors whose audio was
+    not augmented (all but train), also the ground truth made again by the corpus' generator with
+    the actor's style (``ground_truth_regenerated``: equal to ``ground_truth``, a check) and with the
+    training actors' average head style (``ground_truth_average_style``): what a head that moved
+    every voice like the average actor should match."""
     from pathlib import Path
 
     from difface_usd.engine.api import synthesize
@@ -148,6 +154,8 @@ def voice_spread(models, data: str, limit: int) -> dict:
         head = synthesize((audio, clip.sample_rate), model=models, seed=index, parts=("head",)).head[0]
         return metrics.head_statistics(head.astype(np.float64), clip.fps)["std"]
 
+    train = [a["style"] for a in styles.values() if a.get("split") == "train"]
+    average = {k: float(np.mean([t[k] for t in train])) for k in ("head_amplitude", "head_drift")} if train else None
     out = {}
     for key, ids in sorted(clips.items()):
         chosen = [dataset[i] for i in ids[:limit]]
@@ -156,6 +164,11 @@ def voice_spread(models, data: str, limit: int) -> dict:
                "generated": np.mean([spread(c, i) for c, i in zip(chosen, ids)], axis=0).round(2).tolist(),
                "ground_truth": np.mean([metrics.head_statistics(c.head, c.fps)["std"] for c in chosen], axis=0).round(2).tolist(),
                "head_amplitude": style.get("head_amplitude"), "head_drift": style.get("head_drift")}
+        if average and style and not key.startswith("train/"):      # train clips' audio was augmented after
+            seed = json.loads(manifest.read_text())["seed"]
+            own, mean = zip(*(_regenerated(c, style, average, seed) for c in chosen))
+            row["ground_truth_regenerated"] = np.mean(own, axis=0).round(2).tolist()
+            row["ground_truth_average_style"] = np.mean(mean, axis=0).round(2).tolist()
         if key.startswith("unseen_voice/"):
             for gain in LEVELS:
                 row[f"generated_at_gain_{gain:g}"] = np.mean([spread(c, i, gain) for c, i in zip(chosen, ids)],
@@ -163,6 +176,21 @@ def voice_spread(models, data: str, limit: int) -> dict:
         out[key] = row
         print("voice", key, json.dumps(row), flush=True)
     return out
+
+
+def _regenerated(clip, style: dict, average: dict, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis std (degrees) of a corpus clip's head motion made again by the corpus' own generator
+    (``corpus.motion.clip_motion``, the clip's seed ``[seed, actor index, sentence]``): with the
+    actor's style (it must reproduce the stored ground truth) and with the training actors'
+    ``average`` head amplitude and drift (the same audio and the same random wander)."""
+    from difface_usd.corpus.motion import clip_motion
+    from difface_usd.corpus.style import SpeakingStyle
+
+    own = SpeakingStyle(**style)
+    key = [seed, int(clip.subject.removeprefix("actor")), int(clip.meta["sentence"][1:])]
+    heads = [clip_motion(clip.meta["phonemes"], clip.audio, clip.sample_rate, s, key)[1]
+             for s in (own, dataclasses.replace(own, **average))]
+    return tuple(metrics.head_statistics(h.astype(np.float64), clip.fps)["std"] for h in heads)
 
 
 def pieces_alone(models, data: str, seconds: float = 60.0, piece_s: float = 15.0) -> list[dict]:
