@@ -167,6 +167,9 @@ def voice_spread(models, data: str, limit: int) -> dict:
         if average and style and not key.startswith("train/"):      # train clips' audio was augmented after
             seed = json.loads(manifest.read_text())["seed"]
             own, mean = zip(*(_regenerated(c, style, average, seed) for c in chosen))
+            stored = [metrics.head_statistics(c.head, c.fps)["std"] for c in chosen]
+            if not np.allclose(own, stored, atol=1e-3):    # the counterfactual is only as good as this
+                raise SystemExit(f"{key}: the corpus generator does not reproduce the stored head motion")
             row["ground_truth_regenerated"] = np.mean(own, axis=0).round(2).tolist()
             row["ground_truth_average_style"] = np.mean(mean, axis=0).round(2).tolist()
         if key.startswith("unseen_voice/"):
