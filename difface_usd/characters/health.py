@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import minimize
 
-from difface_usd.characters.vectors import cross
+from difface_usd.characters.vectors import cross, cross_rows, dot_rows
 from difface_usd.cpus import map_chunks
 from difface_usd.polygons import edges_with_counts
 
@@ -78,12 +78,9 @@ class SmoothChange:
         """Add the terms that came near the rule at ``x``; True if any was added."""
         p, f, e = self.positions(x), self.row_of[self.faces], self.row_of[self.edges]
         a = p[:, :, f[:, 0]]
-        u, v = p[:, :, f[:, 1]] - a, p[:, :, f[:, 2]] - a
-        n0 = self.normal0.T[:, None]
-        ratio = ((u[1] * v[2] - u[2] * v[1]) * n0[0] + (u[2] * v[0] - u[0] * v[2]) * n0[1]
-                 + (u[0] * v[1] - u[1] * v[0]) * n0[2]) / self.area0
+        ratio = dot_rows(cross_rows(p[:, :, f[:, 1]] - a, p[:, :, f[:, 2]] - a), self.normal0.T[:, None]) / self.area0
         d = p[:, :, e[:, 0]] - p[:, :, e[:, 1]]
-        r = np.sqrt((d * d).sum(axis=0)) / self.length0
+        r = np.sqrt(dot_rows(d, d)) / self.length0
         added = False
         for name, near in (("tri_terms", ratio < ACTIVE_AREA), ("edge_terms", (r > ACTIVE_LIMIT) | (r < 1.0 / ACTIVE_LIMIT))):
             old = np.zeros_like(near)
@@ -129,15 +126,12 @@ class SmoothChange:
         a, b, c = (y.take(rows, axis=1) for rows in terms["tri"])
         u, v = b - a, c - a
         n0, area0 = terms["normal"], terms["area"]
-        ratio = ((u[1] * v[2] - u[2] * v[1]) * n0[0] + (u[2] * v[0] - u[0] * v[2]) * n0[1]
-                 + (u[0] * v[1] - u[1] * v[0]) * n0[2]) / area0
-        low = np.maximum(MIN_AREA - ratio, 0.0)
+        low = np.maximum(MIN_AREA - dot_rows(cross_rows(u, v), n0) / area0, 0.0)
         coef = -2.0 * low / area0
-        db = coef * np.stack([v[1] * n0[2] - v[2] * n0[1], v[2] * n0[0] - v[0] * n0[2], v[0] * n0[1] - v[1] * n0[0]])
-        dc = coef * np.stack([n0[1] * u[2] - n0[2] * u[1], n0[2] * u[0] - n0[0] * u[2], n0[0] * u[1] - n0[1] * u[0]])
+        db, dc = coef * cross_rows(v, n0), coef * cross_rows(n0, u)
         i, j = (y.take(rows, axis=1) for rows in terms["edge"])
         d = i - j
-        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        length = np.sqrt(dot_rows(d, d))
         r = length / terms["length"]
         over, under = np.maximum(r - LIMIT, 0.0), np.maximum(1.0 / LIMIT - r, 0.0)
         dr = ((2.0 * over - 18.0 * under) / (length * terms["length"])) * d
