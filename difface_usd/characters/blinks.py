@@ -137,12 +137,11 @@ def solve_blink_repair(*, rest: np.ndarray, triangles: np.ndarray, carry) -> Bli
         return np.asarray(carry(poses), np.float64), closure
 
     carried, closure = carried_poses("solve")
-    moves = np.linalg.norm(carried - rest, axis=-1).max(axis=0)
-    moving = moves > 1e-6 * max(float(moves.max()), 1e-30)
+    moving = _moved(np.linalg.norm(carried - rest, axis=-1))
     live = triangles[moving[triangles].any(axis=1)]
     check, check_closure = carried_poses("check")
     closed = _eye_motion(rest=rest, carry=carry)
-    blinking = closed.max(axis=0) > 1e-6 * max(float(closed.max()), 1e-30)
+    blinking = _moved(closed)
     # only triangles a blink moves are measured: a fold elsewhere at a speech pose is the fold guard's
     # (characters.folds)
     live = live[blinking[live].any(axis=1)]
@@ -185,12 +184,18 @@ def repair_check(binding, triangles: np.ndarray) -> dict:
     how many break the rule at some pose and at how many poses. What is left, the fold guard
     unfolds at process time; ``benchmarks/bench_bind.py`` prints it."""
     rest = np.asarray(binding.rest, np.float64)
-    closed = _eye_motion(rest=rest, carry=lambda poses: binding.transfer(poses, repaired=False))
-    blinking = closed.max(axis=0) > 1e-6 * max(float(closed.max()), 1e-30)
+    blinking = _moved(_eye_motion(rest=rest, carry=lambda poses: binding.transfer(poses, repaired=False)))
     live = triangles[(binding.weights > 0)[triangles].any(axis=1) & blinking[triangles].any(axis=1)]
     breaking = TriangleHealth(rest, live).breaking(binding.transfer(blink_poses("check")[0]))
     return {"blinkTriangles": len(live), "trianglesBreaking": int(breaking.any(axis=0).sum()),
             "posesBreaking": int(breaking.any(axis=1).sum()), "poses": CHECK_POSES}
+
+
+def _moved(distance: np.ndarray) -> np.ndarray:
+    """[V] the points some pose of ``distance`` [S, V] moves: past 1e-6 of the largest move (less is
+    rounding, not motion)."""
+    largest = distance.max(axis=0)
+    return largest > 1e-6 * max(float(largest.max()), 1e-30)
 
 
 def _eye_motion(*, rest: np.ndarray, carry) -> np.ndarray:
