@@ -128,8 +128,13 @@ def _copy_part(base, part: str, out: Path) -> None:
     from difface_usd.engine.checkpoints import paths_for
 
     for src, dest in zip(paths_for(loaded.path.with_suffix("")), paths_for(out / part)):
-        with replacing(dest) as tmp:
-            shutil.copyfile(src, tmp)
+        _copy_file(src, dest)
+
+
+def _copy_file(src: Path, dest: Path) -> None:
+    """``src`` to ``dest`` byte for byte, through a temporary file renamed into place."""
+    with replacing(dest) as tmp:
+        shutil.copyfile(src, tmp)
 
 
 def _face_scores(clips, model, style, regions, req: PersonalizeRequest) -> dict:
@@ -247,10 +252,9 @@ def _write_gain_head(base, gain: np.ndarray, out: Path, clips) -> None:
     config["personalisation"] = {"headMode": "gain", "gain": [round(float(g), 6) for g in gain],
                                  "base": loaded.sha256, "takes": len(clips),
                                  "seconds": round(sum(c.n_frames for c in clips) / loaded.fps, 3)}
-    source, dest = paths_for(loaded.path.with_suffix("")), paths_for(out / "head")
-    with replacing(dest[0]) as tmp:
-        shutil.copyfile(source[0], tmp)
-    write_text(dest[1], json.dumps(config, indent=2, sort_keys=True) + "\n")
+    (weights, _), (dest, settings) = paths_for(loaded.path.with_suffix("")), paths_for(out / "head")
+    _copy_file(weights, dest)
+    write_text(settings, json.dumps(config, indent=2, sort_keys=True) + "\n")
 
 
 def _fine_tune(part: str, base, *, train_clips, val_clips, out: Path, req: PersonalizeRequest,
